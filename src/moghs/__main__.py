@@ -1,0 +1,5 @@
+import sys
+
+from moghs.cli.main import main
+
+sys.exit(main())

@@ -1,0 +1,44 @@
+"""Pieces shared by the subcommands: errors, grammar and rule-sequence options."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+
+EXIT_USAGE = 2
+
+
+class UserError(Exception):
+    """An error in what the user asked for; printed without a traceback."""
+
+
+def add_grammar_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--grammar", metavar="FILE", default=None,
+                   help="a RoboGrammar .dot file or a built-in name (default: terrestrial)")
+
+
+def add_rules_option(p: argparse.ArgumentParser, required: bool = True) -> None:
+    p.add_argument("--rules", required=required, metavar="SEQ",
+                   help='rule indices, comma- or space-separated, e.g. "0, 7, 6, 3"')
+
+
+def load_grammar_arg(args):
+    from moghs.grammar import GrammarWarning, load_grammar
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", GrammarWarning)
+        grammar = load_grammar(args.grammar)
+    for w in caught:
+        print(f"moghs: warning: {w.message}", file=sys.stderr)
+    return grammar
+
+
+def rules_arg(args) -> list[int]:
+    from moghs.grammar import parse_rule_sequence
+    return parse_rule_sequence(args.rules)
+
+
+def print_json(obj) -> None:
+    json.dump(obj, sys.stdout, indent=2)
+    sys.stdout.write("\n")

@@ -1,0 +1,43 @@
+"""The ``moghs`` command: a thin layer over the Python API.
+
+User errors (a bad grammar file, a rule that does not apply, an unknown name)
+print one line to stderr and exit with code 2; tracebacks are for bugs only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from . import design_cmd, grammar_cmd
+from .common import EXIT_USAGE, UserError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="moghs",
+        description="Multi-objective co-design of robots: search RoboGrammar's graph grammar, "
+                    "plan each design's motion with MPPI in MuJoCo, return the Pareto front.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    grammar_cmd.register(sub)
+    design_cmd.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from moghs.grammar import GrammarError
+    from moghs.robot import RobotBuildError
+    try:
+        return int(args.func(args) or 0)
+    except (GrammarError, RobotBuildError, UserError) as exc:
+        print(f"moghs: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

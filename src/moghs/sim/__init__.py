@@ -1,0 +1,1 @@
+"""The simulation world: terrain, robot model, motors and stepping (spec evaluation.md §§2-4, 10)."""
