@@ -4,17 +4,17 @@ import mujoco
 import numpy as np
 import pytest
 
-from moghs.sim.terrains import (TERRAINS, BoxProp, HeightfieldProp, Terrain, UnknownTerrainError,
+from moghs.sim.terrains import (TERRAINS, is_ground_slab, BoxProp, HeightfieldProp, Terrain, UnknownTerrainError,
                                 add_terrain_to_spec, fill_heightfields, make_terrain)
 
 DT = 1.0 / 240.0
 
 
-def compile_terrain(terrain: Terrain, link_friction: float = 0.9):
+def compile_terrain(terrain: Terrain, link_friction: float = 0.9, slabs_as_planes: bool = True):
     spec = mujoco.MjSpec()
     spec.option.gravity = [0.0, -9.81, 0.0]
     spec.option.timestep = DT
-    add_terrain_to_spec(spec, terrain, link_friction)
+    add_terrain_to_spec(spec, terrain, link_friction, slabs_as_planes=slabs_as_planes)
     model = spec.compile()
     fill_heightfields(model, terrain)
     return spec, model
@@ -144,17 +144,41 @@ def test_builders_are_deterministic_and_seeded():
 # -- MuJoCo translation ---------------------------------------------------------------------------
 
 @pytest.mark.parametrize("name", sorted(TERRAINS))
-def test_every_terrain_compiles(name):
+@pytest.mark.parametrize("slabs_as_planes", [True, False])
+def test_every_terrain_compiles(name, slabs_as_planes):
     terrain = make_terrain(name)
-    _, model = compile_terrain(terrain)
+    _, model = compile_terrain(terrain, slabs_as_planes=slabs_as_planes)
     assert model.ngeom == len(terrain.boxes) + (terrain.heightfield is not None)
     assert tuple(model.opt.gravity) == (0.0, -9.81, 0.0) and model.opt.timestep == DT
     assert np.all(model.geom_priority == 1) and np.all(model.geom_condim == 3)
     assert np.all(model.geom_contype == 1) and np.all(model.geom_conaffinity == 1)
     for i, box in enumerate(terrain.boxes):
         gid = model.geom(f"terrain_box_{i}").id
-        np.testing.assert_allclose(model.geom_size[gid], box.half_extents)
-        np.testing.assert_allclose(model.geom_pos[gid], box.pos)
+        if slabs_as_planes and is_ground_slab(box):
+            # the plane lies on the slab's top face
+            assert model.geom_type[gid] == mujoco.mjtGeom.mjGEOM_PLANE
+            top = np.array(box.pos) + np.array([0.0, box.half_extents[1], 0.0])
+            np.testing.assert_allclose(model.geom_pos[gid], top)
+            np.testing.assert_allclose(model.geom_size[gid][:2], box.half_extents[::2])
+        else:
+            assert model.geom_type[gid] == mujoco.mjtGeom.mjGEOM_BOX
+            np.testing.assert_allclose(model.geom_size[gid], box.half_extents)
+            np.testing.assert_allclose(model.geom_pos[gid], box.pos)
+
+
+@pytest.mark.parametrize("name", ["flat", "gap", "ridged"])
+def test_slab_planes_are_surfaces_at_the_slab_tops(name):
+    """Rays from above hit a converted slab exactly where they hit the box."""
+    terrain = make_terrain(name)
+    _, planes = compile_terrain(terrain)
+    _, boxes = compile_terrain(terrain, slabs_as_planes=False)
+    data_p, data_b = mujoco.MjData(planes), mujoco.MjData(boxes)
+    mujoco.mj_forward(planes, data_p)
+    mujoco.mj_forward(boxes, data_b)
+    for x, z in [(-1.0, 0.0), (0.3, 0.2), (5.25, -3.0), (12.0, 4.0)]:
+        hit_p = ray_down(planes, data_p, x, z)
+        hit_b = ray_down(boxes, data_b, x, z)
+        assert hit_p == pytest.approx(hit_b, abs=1e-9)
 
 
 @pytest.mark.parametrize("name, mu", [("flat", 0.45), ("wall", 0.45), ("hill", 0.45),

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import design_cmd, grammar_cmd
+from . import design_cmd, evaluate_cmd, grammar_cmd
 from .common import EXIT_USAGE, UserError
 
 
@@ -22,6 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     grammar_cmd.register(sub)
     design_cmd.register(sub)
+    evaluate_cmd.register(sub)
     return parser
 
 

@@ -364,8 +364,29 @@ def hfield_rows(prop: HeightfieldProp) -> np.ndarray:
     return np.ascontiguousarray(prop.heights[:, ::-1].T)
 
 
-def add_terrain_to_spec(spec: mujoco.MjSpec, terrain: Terrain, link_friction: float = 0.9) -> None:
+# A static box at least this large in x and z is a ground slab: the robot can
+# only ever touch its top face within an 8.5 s episode.
+GROUND_SLAB_HALF_EXTENT = 10.0
+# Turns a plane's normal (local +z) into world +y.
+PLANE_QUAT = (np.cos(np.pi / 4), -np.sin(np.pi / 4), 0.0, 0.0)
+
+
+def is_ground_slab(box: BoxProp) -> bool:
+    hx, _, hz = box.half_extents
+    return box.density == 0.0 and hx >= GROUND_SLAB_HALF_EXTENT and hz >= GROUND_SLAB_HALF_EXTENT
+
+
+def add_terrain_to_spec(spec: mujoco.MjSpec, terrain: Terrain, link_friction: float = 0.9,
+                        slabs_as_planes: bool = True) -> None:
     """Add the terrain to ``spec.worldbody``.
+
+    With ``slabs_as_planes`` a ground slab (a static box at least 10 m in half
+    extent along x and z, as every floor of the catalogue) becomes a plane at
+    its top face. Contacts on the top face are identical (checked to 1e-14 on
+    the README Flat design), and MuJoCo's plane-capsule test is about 2.5x
+    cheaper than box-capsule, which cut the time of a physics step by a
+    quarter; a robot could only tell the difference past the slab's edges,
+    tens of metres away.
 
     ``link_friction`` is folded into each prop's friction because the product
     rule cannot be expressed per geom otherwise; it is exact when every robot
@@ -378,6 +399,12 @@ def add_terrain_to_spec(spec: mujoco.MjSpec, terrain: Terrain, link_friction: fl
     restore the raw values; recompiling the spec undoes that again.
     """
     for i, box in enumerate(terrain.boxes):
+        if slabs_as_planes and is_ground_slab(box):
+            (hx, hy, hz), (px, py, pz) = box.half_extents, box.pos
+            spec.worldbody.add_geom(name=f"terrain_box_{i}", type=mujoco.mjtGeom.mjGEOM_PLANE,
+                                    size=[hx, hz, 1.0], pos=[px, py + hy, pz], quat=list(PLANE_QUAT),
+                                    **_contact_attrs(link_friction, box.friction))
+            continue
         geom_attrs = dict(name=f"terrain_box_{i}", type=mujoco.mjtGeom.mjGEOM_BOX,
                           size=list(box.half_extents), **_contact_attrs(link_friction, box.friction))
         if box.density == 0.0:

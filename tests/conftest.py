@@ -1,0 +1,59 @@
+"""Shared fixtures for the moghs test-suite.
+
+Reference material (specs, RoboGrammar's original grammar files) lives in the
+``shared`` folder next to the repository root. The project never copies it;
+tests read it from there and skip when it is not present.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+SHARED_DIR = Path(__file__).resolve().parents[1].parent / "shared"
+
+# Short names of RoboGrammar's five grammar files and their expected rule counts.
+REFERENCE_GRAMMARS = {
+    "apr24": 20,
+    "apr30": 20,
+    "apr30_asym": 20,
+    "apr30_wheel": 21,
+    "jan21": 22,
+}
+
+
+def shared_path(*parts: str) -> Path:
+    """A path inside ``shared/``; skips the calling test when it does not exist."""
+    path = SHARED_DIR.joinpath(*parts)
+    if not path.exists():
+        pytest.skip(f"reference data not available: {path}")
+    return path
+
+
+def reference_grammar_path(name: str) -> Path:
+    """Path of a reference grammar: ``"apr30"``, ``"grammar_apr30"`` or ``"grammar_apr30.dot"``."""
+    stem = name[:-4] if name.endswith(".dot") else name
+    if not stem.startswith("grammar_"):
+        stem = "grammar_" + stem
+    return shared_path("data", "grammars", stem + ".dot")
+
+
+@pytest.fixture(scope="session")
+def shared_dir() -> Path:
+    if not SHARED_DIR.is_dir():
+        pytest.skip(f"reference data folder not available: {SHARED_DIR}")
+    return SHARED_DIR
+
+
+@pytest.fixture(name="reference_grammar_path", scope="session")
+def _reference_grammar_path_fixture():
+    """The :func:`reference_grammar_path` helper, as a fixture."""
+    return reference_grammar_path
+
+
+@pytest.fixture(scope="session")
+def terrestrial():
+    """The built-in ``terrestrial`` grammar (RoboGrammar's apr30)."""
+    from moghs.grammar import load_grammar
+    return load_grammar("terrestrial")
