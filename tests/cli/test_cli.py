@@ -18,6 +18,7 @@ import pytest
 
 from moghs.cli.main import main
 from moghs.grammar import load_grammar
+from moghs.grammar.grammar import BUILTIN_GRAMMARS
 
 RIDGED = "0, 7, 1, 13, 1, 2, 16, 12, 13, 6, 4, 19, 4, 17, 5, 3, 2, 16, 4, 5, 18, 9, 8, 9, 9, 8"
 FROZENLAKE = "0, 1, 1, 1, 6, 7, 10, 11, 13, 2, 4, 3, 4, 16, 8, 14, 4, 8, 3, 15, 15, 5, 3, 9, 8"
@@ -54,6 +55,19 @@ def run(capsys, *argv):
     return code, out, err
 
 
+def run_catching(capsys, *argv):
+    """Like run, but an exception escaping main() becomes exit code 1 plus its traceback
+    (what the console script would show), so the test reports it instead of erroring."""
+    import traceback
+    try:
+        code = main(list(argv))
+    except Exception:  # noqa: BLE001 - a traceback here is the failure being tested for
+        out, err = capsys.readouterr()
+        return 1, out, err + traceback.format_exc()
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
 def run_json(capsys, *argv):
     code, out, err = run(capsys, *argv)
     assert code == 0, err
@@ -83,8 +97,11 @@ def test_grammar_show_json(capsys):
     assert all(isinstance(r["rewrites"], str) and "=>" in r["rewrites"] for r in info["rules"])
 
 
-def test_grammar_show_reference_file(capsys, reference_grammar_path):
-    path = reference_grammar_path("apr30_wheel")
+def test_grammar_show_reference_file(capsys):
+    path = (Path(__file__).resolve().parents[2].parent / "shared" / "data" / "grammars"
+            / "grammar_apr30_wheel.dot")
+    if not path.exists():
+        pytest.skip(f"reference grammar not available: {path}")
     info = run_json(capsys, "grammar", "show", "--grammar", str(path), "--json")
     assert len(info["rules"]) == 21
     assert info["rules"][20]["name"] == "end_limb_with_wheel"
@@ -217,6 +234,25 @@ def test_nonexistent_grammar_exits_2(capsys, tmp_path):
     assert code == 2
 
 
+def test_grammar_path_that_is_a_directory_exits_2(capsys, tmp_path):
+    """A directory given as --grammar is a user error: one line, exit 2, no traceback."""
+    code, _, err = run_catching(capsys, "grammar", "show", "--grammar", str(tmp_path))
+    assert code == 2, err
+    assert err.startswith("moghs: error:") and str(tmp_path) in err
+
+
+def test_unknown_attribute_warns_on_stderr(capsys, tmp_path):
+    text = BUILTIN_GRAMMARS["terrestrial"].read_text()
+    path = tmp_path / "warn.dot"
+    path.write_text(text.replace('robot [require_label="robot"]',
+                                 'robot [require_label="robot", frobnicate=3]', 1))
+    code, out, err = run(capsys, "design", "inspect", "--grammar", str(path), "--rules", "0 7 6 3",
+                         "--json")
+    assert code == 0
+    assert json.loads(out)["link_count"] == 1
+    assert "warning" in err and "frobnicate" in err and str(path) in err
+
+
 # --------------------------------------------------------------------------- design export
 
 
@@ -247,6 +283,14 @@ def test_export_partial_design_exits_2(capsys, tmp_path):
     assert code == 2
     assert "not complete" in err and "Traceback" not in err
     assert not path.exists()
+
+
+def test_export_to_unwritable_path_exits_2(capsys, tmp_path):
+    """An output path in a missing folder is a user error: one line, exit 2, no traceback."""
+    path = tmp_path / "no_such_dir" / "robot.xml"
+    code, _, err = run_catching(capsys, "design", "export", "--rules", RIDGED, "-o", str(path))
+    assert code == 2, err
+    assert err.startswith("moghs: error:") and str(path) in err
 
 
 def test_export_requires_output(capsys):

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -49,9 +50,15 @@ def robots():
     return {name: build_normalized_robot(grammar.derive(seq)) for name, seq in DESIGNS.items()}
 
 
+WHEEL_GRAMMAR = (Path(__file__).resolve().parents[2].parent / "shared" / "data" / "grammars"
+                 / "grammar_apr30_wheel.dot")
+
+
 @pytest.fixture(scope="module")
-def wheel_grammar(reference_grammar_path):
-    return load_grammar(reference_grammar_path("apr30_wheel"))
+def wheel_grammar():
+    if not WHEEL_GRAMMAR.exists():
+        pytest.skip(f"reference grammar not available: {WHEEL_GRAMMAR}")
+    return load_grammar(WHEEL_GRAMMAR)
 
 
 @pytest.fixture(scope="module")

@@ -71,7 +71,10 @@ def run_export(args) -> int:
                         f"{grammar.applicable(g)}; only complete designs can be exported")
     robot = build_normalized_robot(g)
     pre = presimulate(robot)
-    path = export_mjcf(robot, args.output, spawn=pre.spawn, z_up=not args.y_up)
+    try:
+        path = export_mjcf(robot, args.output, spawn=pre.spawn, z_up=not args.y_up)
+    except OSError as exc:
+        raise UserError(f"cannot write {args.output}: {exc.strerror or exc}") from None
     note = " (warning: the design self-collides)" if pre.self_collision else ""
     print(f"wrote {path}: {len(robot.links)} links, {robot.dof} DOF{note}")
     return 0

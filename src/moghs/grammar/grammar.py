@@ -125,6 +125,8 @@ def load_grammar(path_or_name: str | os.PathLike | None = None) -> Grammar:
             text = path.read_text(encoding="utf-8")
         except UnicodeDecodeError as exc:
             raise GrammarError(f"not UTF-8 text ({exc.reason} at byte {exc.start})", name) from None
+        except OSError as exc:
+            raise GrammarError(f"cannot read grammar file ({exc.strerror or exc})", name) from None
         g = _cache[cache_key] = parse_grammar(text, name, gname)
     return g
 
