@@ -255,9 +255,6 @@ def test_unquoted_malformed_number_is_an_error_at_the_value():
     assert col <= err.column <= col + len("0.1x")
 
 
-@pytest.mark.xfail(strict=True, reason="diagnostic quality: an unquoted '0.1x' is reported as "
-                   "\"expected '=' after attribute name 'x'\" at the ']' instead of naming the "
-                   "malformed number at its own column (see report)")
 def test_unquoted_malformed_number_message_names_the_value():
     text = one_rule(SIMPLE_L + "  subgraph R { a [length=0.1x] }")
     err = parse_error(text)

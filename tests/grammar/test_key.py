@@ -96,8 +96,8 @@ def test_different_routes_to_one_design_share_a_key(terrestrial):
 
 
 # Pairs of designs that are certainly not isomorphic (legs on the front vs the rear
-# segment; a short leg in front and a long one behind vs the reverse) but get the same
-# key: the RoboGrammar hash structure of spec §5 only sees each node's own edges.
+# segment; a short leg in front and a long one behind vs the reverse). RoboGrammar's
+# one-hop hash structure (spec §5) gives each pair one key; the refined key must not.
 COLLIDING = [
     ([0, 1, 2, 3], [0, 1, 3, 2]),  # partial: H -> b1 -> b2 -> T, legs on b1 vs on b2
     ([0, 2, 14, 7, 12, 8, 1, 5, 10, 6, 2, 5, 14, 9],  # complete designs
@@ -106,12 +106,26 @@ COLLIDING = [
 
 
 @pytest.mark.parametrize("seq_a,seq_b", COLLIDING)
-@pytest.mark.xfail(strict=False, reason="known limitation, shared with RoboGrammar's hash "
-                   "(spec §5: not an isomorphism test): structurally different designs collide")
 def test_structurally_different_designs_get_different_keys(terrestrial, seq_a, seq_b):
     a, b = terrestrial.derive(seq_a), terrestrial.derive(seq_b)
     assert _refined_signature(a) != _refined_signature(b)  # certainly different designs
     assert design_key(a) != design_key(b)
+
+
+def test_no_structural_collisions_in_random_derivations(terrestrial):
+    """Every state of 400 random derivations: equal keys only for indistinguishable graphs."""
+    rng = random.Random(7)
+    by_key: dict[str, str] = {}
+    for _ in range(400):
+        g = initial_graph()
+        for _ in range(40):
+            options = terrestrial.applicable(g)
+            if not options:
+                break
+            g = terrestrial.try_apply(g, rng.choice(options))
+            sig = _refined_signature(g)
+            assert by_key.setdefault(design_key(g), sig) == sig
+    assert len(by_key) > 2000
 
 
 @pytest.mark.parametrize("seed", range(5))

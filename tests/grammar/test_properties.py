@@ -148,9 +148,14 @@ def test_random_terminal_designs_helper():
     assert len(designs) == 5 and all(g.is_terminal for _, g in designs)
 
 
-@pytest.mark.skip(reason="placeholder: 'every terminal design builds a MuJoCo model that "
-                  "compiles' is added with the robot/sim layers")
-@pytest.mark.parametrize("name", sorted(NO_DEAD_ENDS))
+@pytest.mark.parametrize("name", NAMES)
 def test_terminal_designs_build_mujoco_models(name):
-    """Every terminal design from random_terminal_designs() builds and compiles in MuJoCo."""
-    raise NotImplementedError
+    """Every terminal design of random derivations builds a robot whose MuJoCo model compiles."""
+    from moghs.robot import build_normalized_robot, compile_robot
+    designs = random_terminal_designs(grammar(name), seed=3, count=15)
+    assert len(designs) >= 10
+    for seq, g in designs:
+        robot = build_normalized_robot(g)
+        model, names = compile_robot(robot)
+        assert model.nbody == len(robot.links) + 1, seq
+        assert model.njnt == 1 + robot.dof, seq

@@ -470,3 +470,15 @@ def test_rewrite_output_order(terrestrial):
     assert out.nodes[3] is g.nodes[2] and out.nodes[4] is g.nodes[4]
     assert signature(out) == ref_apply(terrestrial.rules[1], g, (2, 4))
     assert out.name == ""
+
+
+def test_numpy_integer_rule_indices(terrestrial):
+    """Searches often hold actions as numpy integers (argmax, rng.choice). Such an index
+    must behave like the equal int, not be reported as "rule index 0 is out of range"."""
+    np = pytest.importorskip("numpy")
+    g = terrestrial.derive([0])
+    for index in (np.int64(1), np.int32(1), np.intp(1)):
+        out = terrestrial.try_apply(g, index)
+        assert out is not None
+        assert signature(out) == signature(terrestrial.try_apply(g, 1))
+    assert signature(terrestrial.derive(np.array([0, 1]))) == signature(terrestrial.derive([0, 1]))

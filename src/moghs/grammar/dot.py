@@ -153,8 +153,12 @@ class Lexer:
                 out.append(Token("id", text[self.pos + 1:end], line, col, quoted=True))
                 self._advance_to(end + 1)
             elif (m := _NUMERAL.match(text, self.pos)) and m.end() > self.pos:
+                end = m.end()
+                if end < len(text) and (_IDENT.match(text, end) or text[end] == "."):
+                    bad = re.match(r"[^\s,;\]\[{}=]+", text[self.pos:]).group()
+                    raise self.error(f"malformed number '{bad}' (quote it if it is a name)", line, col)
                 out.append(Token("id", m.group(), line, col))
-                self._advance_to(m.end())
+                self._advance_to(end)
             elif (m := _IDENT.match(text, self.pos)):
                 word = m.group()
                 kind = "kw" if word.lower() in KEYWORDS else "id"

@@ -6,6 +6,7 @@ applied at its first applicable match (spec grammar.md §3.5).
 
 from __future__ import annotations
 
+import operator
 import os
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -29,6 +30,7 @@ class Grammar:
         self.name = name
         self.source = source
         labels = {n.attrs.require_label for r in self.rules for n in r.lhs.nodes}
+        self._signatures = [_lhs_signature(r) for r in self.rules]
         # The heuristic's one-hot label vocabulary (spec grammar.md §6).
         self.label_vocabulary: tuple[str, ...] = tuple(sorted(labels | {""}))
 
@@ -39,17 +41,36 @@ class Grammar:
         return f"Grammar({self.name!r}, {len(self.rules)} rules)"
 
     def rule(self, index: int) -> Rule:
-        if not isinstance(index, int) or not 0 <= index < len(self.rules):
-            raise UnknownRuleError(f"rule index {index} is out of range: the grammar "
+        """The rule at a 0-based index (any integer type, e.g. numpy's; not bool)."""
+        try:
+            if isinstance(index, bool):
+                raise TypeError
+            i = operator.index(index)
+        except TypeError:
+            raise UnknownRuleError(f"rule index {index!r} is not an integer") from None
+        if not 0 <= i < len(self.rules):
+            raise UnknownRuleError(f"rule index {i} is out of range: the grammar "
                                    f"'{self.name}' has rules 0..{len(self.rules) - 1}")
-        return self.rules[index]
+        return self.rules[i]
 
     def initial(self) -> Graph:
         return initial_graph()
 
     def applicable(self, g: Graph) -> list[int]:
-        """Ascending indices of the rules with at least one applicable match in g."""
-        return [r.index for r in self.rules if first_applicable_match(r, g) is not None]
+        """Ascending indices of the rules with at least one applicable match in g.
+
+        Rules whose left sides match alike (same LHS structure, labels and
+        deleted nodes, such as the ten joint rules) are matched once.
+        """
+        seen: dict[tuple, bool] = {}
+        out = []
+        for r, sig in zip(self.rules, self._signatures):
+            ok = seen.get(sig)
+            if ok is None:
+                ok = seen[sig] = first_applicable_match(r, g) is not None
+            if ok:
+                out.append(r.index)
+        return out
 
     def count_matches(self, g: Graph) -> dict[int, int]:
         """Number of applicable matches per applicable rule (diagnostics and tests)."""
@@ -92,6 +113,15 @@ class Grammar:
                                              self.applicable(graphs[-1]))
             graphs.append(out)
         return graphs
+
+
+def _lhs_signature(rule: Rule) -> tuple:
+    """Everything matching and the dangling check depend on."""
+    lhs = rule.lhs
+    common = {l for l, _ in rule.common_nodes}
+    return (tuple(n.attrs.require_label for n in lhs.nodes),
+            tuple((e.tail, e.head, e.attrs.require_label) for e in lhs.edges),
+            tuple(i in common for i in range(len(lhs.nodes))))
 
 
 def parse_grammar(text: str, source: str = "<string>", name: str = "") -> Grammar:

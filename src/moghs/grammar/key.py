@@ -84,25 +84,42 @@ def node_hash(node: Node) -> int:
     return h
 
 
+MAX_REFINEMENTS = 64
+
+
 def design_key(g: Graph) -> str:
-    """The design key of g as 16 hex digits (cached on the graph)."""
+    """The design key of g as 16 hex digits (cached on the graph).
+
+    Node signatures are refined Weisfeiler-Lehman style until the partition
+    of nodes stops splitting: a node's signature absorbs its neighbours'
+    signatures through every incoming and outgoing edge. RoboGrammar's own
+    hash stops after one hop, which gives, for example, legs on the first and
+    on the second of two identical body segments the same hash; the search
+    would then merge different designs.
+    """
     key = g._key
     if key is not None:
         return key
-    nodes = g.nodes
+    nodes, edges = g.nodes, g.edges
     n = len(nodes)
-    node_h = [node_hash(node) for node in nodes]
-    in_sum = [0] * n
-    out_sum = [0] * n
-    edge_total = 0
-    for e in g.edges:
-        ah = attrs_hash(e.attrs)
-        in_sum[e.head] += ah
-        out_sum[e.tail] += ah
-        edge_total += _combine(_combine(_combine(0, node_h[e.head]), node_h[e.tail]), ah)
-    node_total = 0
-    for i in range(n):
-        node_total += _combine(_combine(node_h[i], in_sum[i] & MASK), out_sum[i] & MASK)
-    value = _combine(_combine(_combine(0, _name_hash(g.name)), node_total & MASK), edge_total & MASK)
+    labels = [node_hash(node) for node in nodes]
+    edge_h = [attrs_hash(e.attrs) for e in edges]
+    ends = [(e.tail, e.head) for e in edges]
+    classes = len(set(labels))
+    for _ in range(min(n, MAX_REFINEMENTS)):
+        in_acc = [0] * n
+        out_acc = [0] * n
+        for (t, h), ah in zip(ends, edge_h):
+            in_acc[h] += _fmix(labels[t] ^ ah)
+            out_acc[t] += _fmix((labels[h] + _GOLDEN) ^ ah)
+        refined = [_combine(_combine(labels[i], in_acc[i] & MASK), out_acc[i] & MASK) for i in range(n)]
+        new_classes = len(set(refined))
+        labels = refined
+        if new_classes == classes:
+            break
+        classes = new_classes
+    node_total = sum(_fmix(x) for x in labels) & MASK
+    edge_total = sum(_combine(_combine(labels[h], labels[t]), ah) for (t, h), ah in zip(ends, edge_h)) & MASK
+    value = _combine(_combine(_combine(0, _name_hash(g.name)), node_total), edge_total)
     key = g._key = f"{value:016x}"
     return key

@@ -22,7 +22,7 @@ _NODE_UPDATE_FIELDS = tuple(f for f in NodeAttrs.FIELDS)
 class _Index:
     """Adjacency and label lookups of one target graph, built once per graph."""
 
-    __slots__ = ("out_edges", "in_edges", "by_label", "between")
+    __slots__ = ("out_edges", "in_edges", "by_label", "between", "ends_by_label")
 
     def __init__(self, g: Graph):
         n = len(g.nodes)
@@ -36,6 +36,13 @@ class _Index:
         self.by_label: dict[str, list[int]] = {}
         for i, node in enumerate(g.nodes):
             self.by_label.setdefault(node.attrs.label, []).append(i)
+        # (is tail, edge label) -> sorted nodes with such an edge; label "" means any edge
+        ends: dict[tuple[bool, str], set[int]] = {}
+        for e in g.edges:
+            for label in ("", e.attrs.label):
+                ends.setdefault((True, label), set()).add(e.tail)
+                ends.setdefault((False, label), set()).add(e.head)
+        self.ends_by_label = {k: sorted(v) for k, v in ends.items()}
 
 
 def graph_index(g: Graph) -> _Index:
@@ -53,16 +60,20 @@ class _Plan:
     node to k when ``outgoing``, and with that label unless it is empty.
     """
 
-    __slots__ = ("labels", "constraints", "deleted", "common_lhs")
+    __slots__ = ("labels", "constraints", "forward", "deleted", "common_lhs")
 
     def __init__(self, rule: Rule):
         lhs = rule.lhs
         self.labels = [n.attrs.require_label for n in lhs.nodes]
         self.constraints: list[list[tuple[int, bool, str]]] = [[] for _ in lhs.nodes]
+        # edges to later LHS nodes: (this node is the tail, label); used to prune candidates
+        self.forward: list[list[tuple[bool, str]]] = [[] for _ in lhs.nodes]
         for e in lhs.edges:
             later = max(e.tail, e.head)
             other = e.head if later == e.tail else e.tail
             self.constraints[later].append((other, later == e.tail, e.attrs.require_label))
+            if other != later:
+                self.forward[other].append((other == e.tail, e.attrs.require_label))
         common = {l for l, _ in rule.common_nodes}
         self.common_lhs = common
         self.deleted = [i for i in range(len(lhs.nodes)) if i not in common]
@@ -110,6 +121,13 @@ def find_matches(rule: Rule, g: Graph) -> Iterator[tuple[int, ...]]:
         label = plan.labels[i]
         if label:
             return idx.by_label.get(label, ())
+        fwd = plan.forward[i]
+        if fwd:  # only nodes that have the edges this LHS node needs can match
+            lists = [idx.ends_by_label.get(key, ()) for key in fwd]
+            if len(lists) == 1:
+                return lists[0]
+            common = set(lists[0]).intersection(*lists[1:])
+            return sorted(common)
         return range(len(nodes))
 
     def search(i: int):

@@ -1,0 +1,233 @@
+"""GNN input of a (partial or complete) design: node features and adjacency.
+
+This is RoboGrammar's ``Preprocessor.preprocess`` (spec search.md §3.1–§3.2,
+grammar.md §6). Graph nodes of the network are the *links* of the kinematic
+tree built from the design graph by ``build_normalized_robot`` (nonterminal
+nodes become links of shape NONE with default attributes), in breadth-first
+link order. Per link, 34 + |labels| values:
+
+====== ==============================================================
+0–3    joint type one-hot [NONE, FREE, HINGE, FIXED]
+4      joint position on the parent (0 = start, 1 = end)
+5–8    joint rotation relative to the parent (w, x, y, z), already mirrored
+9–11   joint axis in the joint (child) frame
+12–14  shape one-hot [NONE, CAPSULE, CYLINDER]
+15–21  length, radius, density (mass-normalised), friction, kp, kd, torque
+22–23  control mode one-hot [POSITION, VELOCITY]
+24–26  world position of the link's start point (pivot)
+27–30  world rotation (w, x, y, z)
+31–33  joint axis in the world frame
+34–    label one-hot over the grammar's label vocabulary
+====== ==============================================================
+
+The forward kinematics is the Preprocessor's, not Bullet's: the root sits at
+the origin with identity rotation; a child's start point is
+``parent_pos + R_parent·(L_parent·joint_pos, 0, 0)`` and its rotation is
+``R_parent ⊗ conj(joint_rot)``. There is no feature scaling.
+
+The adjacency is symmetric and binary, without self-loops:
+``A[parent, child] = A[child, parent] = 1``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from moghs.grammar import Grammar, design_key
+from moghs.grammar.types import Graph
+from moghs.robot.links import Robot, build_normalized_robot
+
+NUM_BASE_FEATURES = 34  # everything before the label one-hot
+
+# Column offsets (see the module docstring).
+COL_JOINT_TYPE = 0
+COL_JOINT_POS = 4
+COL_JOINT_ROT = 5
+COL_JOINT_AXIS = 9
+COL_SHAPE = 12
+COL_LENGTH = 15
+COL_RADIUS = 16
+COL_DENSITY = 17
+COL_FRICTION = 18
+COL_KP = 19
+COL_KD = 20
+COL_TORQUE = 21
+COL_CONTROL_MODE = 22
+COL_WORLD_POS = 24
+COL_WORLD_ROT = 27
+COL_WORLD_AXIS = 31
+COL_LABEL = 34
+
+DEFAULT_CACHE_SIZE = 200_000
+
+Encoding = tuple[np.ndarray, np.ndarray]
+
+
+def _qmul(a, b):
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
+
+
+def _rotate(q, v):
+    """Rotate v by q, normalised first (numpy-quaternion's ``rotate_vectors``)."""
+    w, x, y, z = q
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if n == 0.0:
+        return (float(v[0]), float(v[1]), float(v[2]))
+    w, x, y, z = w / n, x / n, y / n, z / n
+    vx, vy, vz = v
+    # t = 2 u × v ; v' = v + w t + u × t
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return (vx + w * tx + (y * tz - z * ty),
+            vy + w * ty + (z * tx - x * tz),
+            vz + w * tz + (x * ty - y * tx))
+
+
+class FeatureEncoder:
+    """Encodes designs of one grammar as ``(X [N, F], A [N, N])`` float32 arrays.
+
+    Encodings are cached per design key in a bounded LRU (``cache_size``
+    entries; 0 disables the cache). Cached arrays are returned as-is and are
+    read-only: copy before modifying.
+    """
+
+    def __init__(self, grammar: Grammar | Sequence[str], cache_size: int = DEFAULT_CACHE_SIZE):
+        labels = grammar.label_vocabulary if isinstance(grammar, Grammar) else grammar
+        self.labels: list[str] = list(labels)
+        self._label_index = {label: i for i, label in enumerate(self.labels)}
+        self.num_features: int = NUM_BASE_FEATURES + len(self.labels)
+        self.cache_size = int(cache_size)
+        self._cache: OrderedDict[str, Encoding] = OrderedDict()
+        self.hits = 0
+        self.misses = 0
+
+    def __repr__(self) -> str:
+        return (f"FeatureEncoder(F={self.num_features}, labels={self.labels}, "
+                f"cached={len(self._cache)})")
+
+    # -- cache ---------------------------------------------------------------
+    def clear_cache(self) -> None:
+        self._cache.clear()
+
+    def __len__(self) -> int:
+        return len(self._cache)
+
+    def encode(self, graph: Graph, key: str | None = None) -> Encoding:
+        """``(X, A)`` of a design graph, cached by ``design_key(graph)``."""
+        if self.cache_size <= 0:
+            return self.encode_uncached(graph)
+        if key is None:
+            key = design_key(graph)
+        cache = self._cache
+        enc = cache.get(key)
+        if enc is not None:
+            cache.move_to_end(key)
+            self.hits += 1
+            return enc
+        self.misses += 1
+        enc = self.encode_uncached(graph)
+        cache[key] = enc
+        if len(cache) > self.cache_size:
+            cache.popitem(last=False)
+        return enc
+
+    def encode_many(self, graphs: Sequence[Graph]) -> list[Encoding]:
+        return [self.encode(g) for g in graphs]
+
+    # -- featurisation -------------------------------------------------------
+    def encode_uncached(self, graph: Graph) -> Encoding:
+        return self.encode_robot(build_normalized_robot(graph))
+
+    def encode_robot(self, robot: Robot) -> Encoding:
+        """Features of an already built (and mass-normalised) link tree."""
+        links = robot.links
+        n = len(links)
+        x = np.zeros((n, self.num_features), dtype=np.float32)
+        adj = np.zeros((n, n), dtype=np.float32)
+        pos: list[tuple] = [None] * n  # type: ignore[list-item]
+        rot: list[tuple] = [None] * n  # type: ignore[list-item]
+        label_index = self._label_index
+        for i, link in enumerate(links):
+            p = link.parent
+            q = link.joint_rot
+            if p < 0:
+                pos_i = (0.0, 0.0, 0.0)
+                rot_i = (1.0, 0.0, 0.0, 0.0)
+            else:
+                parent = links[p]
+                adj[p, i] = 1.0
+                adj[i, p] = 1.0
+                off = _rotate(rot[p], (parent.length * link.joint_pos, 0.0, 0.0))
+                pp = pos[p]
+                pos_i = (pp[0] + off[0], pp[1] + off[1], pp[2] + off[2])
+                rot_i = _qmul(rot[p], (q[0], -q[1], -q[2], -q[3]))
+            pos[i] = pos_i
+            rot[i] = rot_i
+            axis = link.joint_axis
+            world_axis = _rotate(rot_i, axis)
+            row = x[i]
+            row[COL_JOINT_TYPE + int(link.joint_type)] = 1.0
+            row[COL_SHAPE + int(link.shape)] = 1.0
+            row[COL_CONTROL_MODE + int(link.control_mode)] = 1.0
+            row[COL_JOINT_POS:COL_SHAPE] = (link.joint_pos, q[0], q[1], q[2], q[3],
+                                            axis[0], axis[1], axis[2])
+            row[COL_LENGTH:COL_CONTROL_MODE] = (link.length, link.radius, link.density,
+                                                link.friction, link.joint_kp, link.joint_kd,
+                                                link.joint_torque)
+            row[COL_WORLD_POS:COL_LABEL] = (pos_i[0], pos_i[1], pos_i[2],
+                                            rot_i[0], rot_i[1], rot_i[2], rot_i[3],
+                                            world_axis[0], world_axis[1], world_axis[2])
+            li = label_index.get(link.label)
+            if li is not None:  # unknown labels get an all-zero one-hot
+                row[COL_LABEL + li] = 1.0
+        x.setflags(write=False)
+        adj.setflags(write=False)
+        return x, adj
+
+
+def pad_batch(encodings: Sequence[Encoding], weights: np.ndarray | torch.Tensor | None = None
+              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Zero-pad a list of encodings to the largest graph of the batch.
+
+    Returns ``x [B, Nmax, F(+m)]`` float32, ``adj [B, Nmax, Nmax]`` float32 and
+    ``mask [B, Nmax]`` bool (True on real nodes). With ``weights [B, m]`` (or
+    ``[m]``, shared by the whole batch), w is appended to every *real* node
+    row; padding rows stay all-zero.
+    """
+    b = len(encodings)
+    if b == 0:
+        raise ValueError("pad_batch needs at least one encoding")
+    f = encodings[0][0].shape[1]
+    sizes = [enc[0].shape[0] for enc in encodings]
+    nmax = max(sizes)
+    w = None
+    m = 0
+    if weights is not None:
+        w = weights.detach().cpu().numpy() if isinstance(weights, torch.Tensor) else np.asarray(weights)
+        w = w.astype(np.float32, copy=False)
+        if w.ndim == 1:
+            w = np.broadcast_to(w, (b, w.shape[0]))
+        if w.shape[0] != b:
+            raise ValueError(f"weights have {w.shape[0]} rows for {b} encodings")
+        m = w.shape[1]
+    x = np.zeros((b, nmax, f + m), dtype=np.float32)
+    adj = np.zeros((b, nmax, nmax), dtype=np.float32)
+    mask = np.zeros((b, nmax), dtype=np.bool_)
+    for i, ((xi, ai), n) in enumerate(zip(encodings, sizes)):
+        x[i, :n, :f] = xi
+        adj[i, :n, :n] = ai
+        mask[i, :n] = True
+        if m:
+            x[i, :n, f:] = w[i]
+    return torch.from_numpy(x), torch.from_numpy(adj), torch.from_numpy(mask)
