@@ -33,9 +33,10 @@ import pytest
 
 from moghs.grammar import load_grammar
 from moghs.grammar.types import Edge, EdgeAttrs, Graph, JointType, LinkShape, Node, NodeAttrs
-from moghs.robot import build_normalized_robot, build_robot
+from moghs.robot import build_normalized_robot, build_robot, presimulate
 from moghs.sim.motors import MotorConfig
 from moghs.sim.world import build_world
+from moghs.tasks import get_task
 
 DT = 1.0 / 240.0
 KP, KD = 0.01, 0.5  # RoboGrammar's defaults (§4.1)
@@ -255,8 +256,6 @@ def test_low_power_changes_only_forcerange(rules):
 
 
 def test_lowpower_task_builds_the_low_power_world():
-    from moghs.robot import presimulate
-    from moghs.tasks import get_task
     robot = build_normalized_robot(load_grammar().derive(QUADRUPED))
     pre = presimulate(robot)
     flat = get_task("flat").build_world(robot, pre).model

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import design_cmd, evaluate_cmd, grammar_cmd
+from . import design_cmd, evaluate_cmd, grammar_cmd, search_cmd
 from .common import EXIT_USAGE, UserError
 
 
@@ -23,6 +23,7 @@ def build_parser() -> argparse.ArgumentParser:
     grammar_cmd.register(sub)
     design_cmd.register(sub)
     evaluate_cmd.register(sub)
+    search_cmd.register(sub)
     return parser
 
 

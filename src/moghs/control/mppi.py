@@ -101,6 +101,9 @@ class MainSimulation:
     def step(self, u: np.ndarray) -> tuple[np.ndarray, str | None]:
         """Apply input u for one control step; returns its rewards and a blow-up reason."""
         model, world = self.world.model, self.world
+        if not np.all(np.isfinite(u)):
+            return np.zeros(0), "non-finite control input"
+        start_time = self.state[world.offsets["time"]]
         ctrl = np.broadcast_to(u, (1, self.interval, model.nu))
         warm = self.data.qacc_warmstart.copy()[None]
         states, sens = mj_rollout.rollout(model, self.data, self.state[None], ctrl,
@@ -113,15 +116,35 @@ class MainSimulation:
             mujoco.mj_forward(model, self.data)  # sensors of the final state
             post_sens = np.concatenate([sens[0, 1:], self.data.sensordata[None]], axis=0)[None]
         reason = blow_up_reason(world, states, self.data)
+        if reason is None and stalled(world, states[None], start_time)[0]:
+            reason = "simulation blow-up: MuJoCo stopped integrating after a warning"
         rewards = self.reward_fn(states[None], post_sens)[0]
         return rewards, reason
+
+
+_BAD_VALUE_WARNINGS = {
+    mujoco.mjtWarning.mjWARN_BADQACC: "a bad acceleration",
+    mujoco.mjtWarning.mjWARN_BADQPOS: "a bad position",
+    mujoco.mjtWarning.mjWARN_BADQVEL: "a bad velocity",
+    mujoco.mjtWarning.mjWARN_BADCTRL: "a bad control input",
+}
+
+
+def stalled(world: World, states: np.ndarray, start_time: float) -> np.ndarray:
+    """Rollouts whose clock stopped: ``mujoco.rollout`` stops integrating after a
+    warning and repeats the last state, which would otherwise look like a robot at rest."""
+    t = states[..., -1, world.offsets["time"]]
+    expected = start_time + states.shape[-2] * world.model.opt.timestep
+    return np.abs(t - expected) > 0.5 * world.model.opt.timestep
 
 
 def blow_up_reason(world: World, states: np.ndarray, data: mujoco.MjData | None = None) -> str | None:
     if not np.all(np.isfinite(states)):
         return "simulation blow-up: non-finite state"
-    if data is not None and data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0:
-        return "simulation blow-up: MuJoCo reported a bad acceleration"
+    if data is not None:
+        for warning, what in _BAD_VALUE_WARNINGS.items():
+            if data.warning[warning].number > 0:
+                return f"simulation blow-up: MuJoCo reported {what}"
     root = world.root_qpos(states)
     vel = world.root_qvel(states)
     speed = np.linalg.norm(vel[..., :3], axis=-1)
@@ -164,6 +187,7 @@ class MPPI:
         rewards = self.reward_fn(states[:, :steps], post_sens)  # [n, steps]
         returns = rewards @ self._discount
         returns[~np.isfinite(returns)] = -np.inf
+        returns[stalled(self.world, states, state[self.world.offsets["time"]])] = -np.inf
         best = returns.max()
         if not np.isfinite(best):
             return  # every sample blew up: keep the current plan

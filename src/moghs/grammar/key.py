@@ -84,42 +84,73 @@ def node_hash(node: Node) -> int:
     return h
 
 
-MAX_REFINEMENTS = 64
-
-
 def design_key(g: Graph) -> str:
     """The design key of g as 16 hex digits (cached on the graph).
 
-    Node signatures are refined Weisfeiler-Lehman style until the partition
-    of nodes stops splitting: a node's signature absorbs its neighbours'
-    signatures through every incoming and outgoing edge. RoboGrammar's own
-    hash stops after one hop, which gives, for example, legs on the first and
-    on the second of two identical body segments the same hash; the search
-    would then merge different designs.
+    Design graphs are rooted DAGs (trees with parallel mirror edges), so each
+    node is hashed bottom-up from its own attributes, its in-degree and the
+    sorted multiset of (edge attributes, child hash) of its out-edges, and the
+    key combines the hashes of the roots. That is order-invariant and, unlike
+    RoboGrammar's one-hop hash, tells apart designs that differ anywhere in the
+    tree: legs on the first or on the second of two identical body segments,
+    say. A graph with a cycle (no grammar makes one) falls back to iterated
+    neighbourhood refinement.
     """
     key = g._key
     if key is not None:
         return key
-    nodes, edges = g.nodes, g.edges
-    n = len(nodes)
-    labels = [node_hash(node) for node in nodes]
-    edge_h = [attrs_hash(e.attrs) for e in edges]
-    ends = [(e.tail, e.head) for e in edges]
-    classes = len(set(labels))
-    for _ in range(min(n, MAX_REFINEMENTS)):
-        in_acc = [0] * n
-        out_acc = [0] * n
-        for (t, h), ah in zip(ends, edge_h):
-            in_acc[h] += _fmix(labels[t] ^ ah)
-            out_acc[t] += _fmix((labels[h] + _GOLDEN) ^ ah)
-        refined = [_combine(_combine(labels[i], in_acc[i] & MASK), out_acc[i] & MASK) for i in range(n)]
-        new_classes = len(set(refined))
-        labels = refined
-        if new_classes == classes:
-            break
-        classes = new_classes
-    node_total = sum(_fmix(x) for x in labels) & MASK
-    edge_total = sum(_combine(_combine(labels[h], labels[t]), ah) for (t, h), ah in zip(ends, edge_h)) & MASK
-    value = _combine(_combine(_combine(0, _name_hash(g.name)), node_total), edge_total)
+    n = len(g.nodes)
+    children: list[list[tuple[int, int]]] = [[] for _ in range(n)]
+    indegree = [0] * n
+    for e in g.edges:
+        children[e.tail].append((attrs_hash(e.attrs), e.head))
+        indegree[e.head] += 1
+    order = _topological(children, indegree)
+    if order is None:
+        value = _refined(g)
+    else:
+        h = [0] * n
+        for v in reversed(order):
+            acc = _combine(node_hash(g.nodes[v]), indegree[v])
+            for x in sorted(_combine(ah, h[c]) for ah, c in children[v]):
+                acc = _combine(acc, x)
+            h[v] = acc
+        roots = sorted(h[v] for v in range(n) if indegree[v] == 0)
+        value = _combine(0, _name_hash(g.name))
+        for r in roots:
+            value = _combine(value, r)
     key = g._key = f"{value:016x}"
     return key
+
+
+def _topological(children, indegree) -> list[int] | None:
+    remaining = list(indegree)
+    order = [v for v in range(len(indegree)) if remaining[v] == 0]
+    i = 0
+    while i < len(order):
+        for _, c in children[order[i]]:
+            remaining[c] -= 1
+            if remaining[c] == 0:
+                order.append(c)
+        i += 1
+    return order if len(order) == len(indegree) else None
+
+
+def _refined(g: Graph) -> int:
+    """Neighbourhood refinement until the node partition is stable (cyclic graphs)."""
+    n = len(g.nodes)
+    labels = [node_hash(node) for node in g.nodes]
+    ends = [(e.tail, e.head, attrs_hash(e.attrs)) for e in g.edges]
+    classes = len(set(labels))
+    for _ in range(n):
+        in_acc, out_acc = [0] * n, [0] * n
+        for t, h, ah in ends:
+            in_acc[h] += _fmix(labels[t] ^ ah)
+            out_acc[t] += _fmix((labels[h] + _GOLDEN) ^ ah)
+        labels = [_combine(_combine(labels[i], in_acc[i] & MASK), out_acc[i] & MASK) for i in range(n)]
+        if len(set(labels)) == classes:
+            break
+        classes = len(set(labels))
+    value = _combine(0, _name_hash(g.name))
+    value = _combine(value, sum(_fmix(x) for x in labels) & MASK)
+    return _combine(value, sum(_combine(_combine(labels[h], labels[t]), ah) for t, h, ah in ends) & MASK)

@@ -153,11 +153,12 @@ class FeatureEncoder:
         """Features of an already built (and mass-normalised) link tree."""
         links = robot.links
         n = len(links)
-        x = np.zeros((n, self.num_features), dtype=np.float32)
+        nl = len(self.labels)
         adj = np.zeros((n, n), dtype=np.float32)
         pos: list[tuple] = [None] * n  # type: ignore[list-item]
         rot: list[tuple] = [None] * n  # type: ignore[list-item]
         label_index = self._label_index
+        rows = []
         for i, link in enumerate(links):
             p = link.parent
             q = link.joint_rot
@@ -176,21 +177,21 @@ class FeatureEncoder:
             rot[i] = rot_i
             axis = link.joint_axis
             world_axis = _rotate(rot_i, axis)
-            row = x[i]
-            row[COL_JOINT_TYPE + int(link.joint_type)] = 1.0
-            row[COL_SHAPE + int(link.shape)] = 1.0
-            row[COL_CONTROL_MODE + int(link.control_mode)] = 1.0
-            row[COL_JOINT_POS:COL_SHAPE] = (link.joint_pos, q[0], q[1], q[2], q[3],
-                                            axis[0], axis[1], axis[2])
-            row[COL_LENGTH:COL_CONTROL_MODE] = (link.length, link.radius, link.density,
-                                                link.friction, link.joint_kp, link.joint_kd,
-                                                link.joint_torque)
-            row[COL_WORLD_POS:COL_LABEL] = (pos_i[0], pos_i[1], pos_i[2],
-                                            rot_i[0], rot_i[1], rot_i[2], rot_i[3],
-                                            world_axis[0], world_axis[1], world_axis[2])
+            joint = [0.0, 0.0, 0.0, 0.0]
+            joint[int(link.joint_type)] = 1.0
+            shape = [0.0, 0.0, 0.0]
+            shape[int(link.shape)] = 1.0
+            mode = [0.0, 0.0]
+            mode[int(link.control_mode)] = 1.0
+            label = [0.0] * nl
             li = label_index.get(link.label)
             if li is not None:  # unknown labels get an all-zero one-hot
-                row[COL_LABEL + li] = 1.0
+                label[li] = 1.0
+            rows.append((*joint, link.joint_pos, *q, *axis, *shape,
+                         link.length, link.radius, link.density, link.friction,
+                         link.joint_kp, link.joint_kd, link.joint_torque, *mode,
+                         *pos_i, *rot_i, *world_axis, *label))
+        x = np.array(rows, dtype=np.float32).reshape(n, self.num_features)
         x.setflags(write=False)
         adj.setflags(write=False)
         return x, adj
@@ -214,7 +215,9 @@ def pad_batch(encodings: Sequence[Encoding], weights: np.ndarray | torch.Tensor 
     w = None
     m = 0
     if weights is not None:
-        w = weights.detach().cpu().numpy() if isinstance(weights, torch.Tensor) else np.asarray(weights)
+        if isinstance(weights, torch.Tensor):
+            weights = weights.detach().cpu().numpy()
+        w = np.asarray(weights)
         w = w.astype(np.float32, copy=False)
         if w.ndim == 1:
             w = np.broadcast_to(w, (b, w.shape[0]))

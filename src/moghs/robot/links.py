@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 from collections import deque
 
-import numpy as np
 
 from moghs.grammar.types import (Graph, JointControlMode, JointType, LinkShape, Quat, Vec3)
 
@@ -147,7 +146,9 @@ def normalize_body_mass(robot: Robot) -> Robot:
     heavier; it selects body links by radius and takes the last one's mass as
     the target (spec grammar.md §4.5).
     """
-    body = [link for link in robot.links if np.isclose(link.radius, BODY_RADIUS)]
+    # numpy.isclose's tolerances, without its per-call overhead (this runs for every
+    # design the search scores)
+    body = [link for link in robot.links if abs(link.radius - BODY_RADIUS) <= 1e-8 + 1e-5 * BODY_RADIUS]
     if body:
         target_mass = body[-1].length * body[-1].density
         total_length = sum(link.length for link in body)

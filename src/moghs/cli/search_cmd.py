@@ -1,0 +1,207 @@
+"""``moghs search``, ``moghs resume`` and ``moghs runs show``."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from .common import UserError, add_grammar_option, print_json
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "search", help="search the grammar for Pareto-optimal designs",
+        description="Run a design search. Every evaluation is committed to the run's database "
+                    "at once, so a killed run loses nothing: continue it with `moghs resume RUN`.")
+    p.add_argument("--algo", default="moghs", help="moghs (default), dweights, ghs or random")
+    p.add_argument("--tasks", required=True, metavar="NAME,NAME",
+                   help="the objectives, e.g. flat,design (see `moghs tasks`)")
+    p.add_argument("--episodes", type=int, default=2000, help="evaluation budget (default 2000)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--preset", default="paper", help="planner preset: paper (default) or quick")
+    p.add_argument("--workers", type=int, default=0,
+                   help="cores for evaluations (default: all); planner tasks run in parallel")
+    p.add_argument("--out", metavar="DIR", help="run directory (default runs/ALGO-TASKS-sSEED-TIME)")
+    p.add_argument("--set", dest="overrides", action="append", metavar="FIELD=VALUE",
+                   help="algorithm setting, e.g. --set num_samples=8 or --set weight=0.5,0.5")
+    p.add_argument("--planner-set", dest="planner_overrides", action="append", metavar="FIELD=VALUE",
+                   help="planner setting, e.g. --planner-set samples=32")
+    p.add_argument("--mock", action="store_true",
+                   help="use the cheap deterministic mock evaluator (tests, speed checks)")
+    p.add_argument("--checkpoint-every", type=int, default=1, metavar="N",
+                   help="checkpoint every N episodes (default 1: exact resume)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_grammar_option(p)
+    p.set_defaults(func=run_search_cmd)
+
+    r = sub.add_parser("resume", help="continue an interrupted search",
+                       description="Continue a search run from its last checkpoint. Completed "
+                                   "evaluations are reused, never repeated.")
+    r.add_argument("run", metavar="RUN", help="the run directory")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=run_resume_cmd)
+
+    runs = sub.add_parser("runs", help="look at search runs")
+    rsub = runs.add_subparsers(dest="runs_command", metavar="ACTION")
+    rsub.required = True
+    show = rsub.add_parser("show", help="a run's settings, progress and Pareto front")
+    show.add_argument("run", metavar="RUN")
+    show.add_argument("--json", action="store_true")
+    show.set_defaults(func=run_show_cmd)
+
+
+def _settings_from_args(args):
+    from moghs.config import parse_overrides
+    from moghs.search import SearchSettings
+    tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
+    return SearchSettings(
+        algo=args.algo, tasks=tasks, episodes=args.episodes, seed=args.seed,
+        grammar=args.grammar or "terrestrial", preset=args.preset,
+        planner_overrides=parse_overrides(args.planner_overrides),
+        algo_overrides=parse_overrides(args.overrides), workers=args.workers,
+        evaluator="mock" if args.mock else "tasks", checkpoint_every=args.checkpoint_every)
+
+
+def _validate(settings) -> None:
+    from moghs.config import ConfigError
+    from moghs.grammar import GrammarError
+    from moghs.search import UnknownAlgorithmError
+    from moghs.tasks import UnknownTaskError
+    try:
+        settings.validate()
+        from moghs.grammar import load_grammar
+        load_grammar(settings.grammar)
+    except (ConfigError, UnknownAlgorithmError, UnknownTaskError, ValueError) as exc:
+        if isinstance(exc, GrammarError):
+            raise
+        raise UserError(str(exc)) from None
+
+
+def run_search_cmd(args) -> int:
+    from moghs.experiments.store import RunError, RunStore
+    settings = _settings_from_args(args)
+    _validate(settings)
+    out = Path(args.out) if args.out else Path("runs") / (
+        f"{settings.algo}-{'-'.join(settings.tasks)}-s{settings.seed}-{time.strftime('%Y%m%d-%H%M%S')}")
+    try:
+        store = RunStore.create(out, settings.to_json())
+    except RunError as exc:
+        raise UserError(str(exc)) from None
+    return _drive(store, settings, args.quiet)
+
+
+def run_resume_cmd(args) -> int:
+    from moghs.experiments.store import RunError, RunStore
+    from moghs.search import SearchSettings
+    try:
+        store = RunStore.open(args.run)
+        settings = SearchSettings.from_json(store.settings)
+    except (RunError, TypeError) as exc:
+        raise UserError(str(exc) if isinstance(exc, RunError) else
+                        f"{args.run}: the run's settings are not readable by this version ({exc})") from None
+    _validate(settings)
+    done = store.episodes_done()
+    if done >= settings.episodes:
+        print(f"{args.run}: the run is complete ({done} of {settings.episodes} episodes)")
+        return 0
+    return _drive(store, settings, args.quiet)
+
+
+class _ProgressBar:
+    def __init__(self, total: int, initial: int, quiet: bool):
+        from tqdm import tqdm
+        self.bar = tqdm(total=total, initial=initial, unit="ep", disable=quiet, dynamic_ncols=True,
+                        file=sys.stderr)
+        self.started = time.perf_counter()
+        self.first = initial
+        self.last_hv_at = -1
+        self.hv = 0.0
+
+    def __call__(self, p) -> None:
+        from moghs.experiments.metrics import hypervolume
+        if len(p.archive) and (p.episode - self.last_hv_at >= 10 or p.episode == p.total):
+            self.hv = hypervolume(p.archive.points())
+            self.last_hv_at = p.episode
+        minutes = (time.perf_counter() - self.started) / 60.0
+        rate = (p.episode - self.first) / minutes if minutes > 0 else 0.0
+        eps = p.algorithm.get("eps")
+        post = {"eps": f"{eps:.3f}" if eps is not None else "-", "evals/min": f"{rate:.1f}",
+                "front": len(p.archive), "HV": f"{self.hv:.3f}"}
+        self.bar.set_postfix(post, refresh=False)
+        self.bar.update(p.episode - self.bar.n)
+
+    def close(self):
+        self.bar.close()
+
+
+def _drive(store, settings, quiet: bool) -> int:
+    from moghs.search import SearchError, build, run_search
+    algo, evaluator = build(settings)
+    bar = _ProgressBar(settings.episodes, store.episodes_done(), quiet)
+    interrupted = False
+    try:
+        archive = run_search(algo, evaluator, store, checkpoint_every=settings.checkpoint_every,
+                             on_progress=bar)
+    except KeyboardInterrupt:
+        interrupted = True
+        archive = None
+    except SearchError as exc:
+        bar.close()
+        evaluator.close()
+        raise UserError(f"{store.path}: {exc}") from None
+    finally:
+        bar.close()
+        evaluator.close()
+    designs, pareto = store.export_csv(settings.tasks, algo.config.invalid_reward)
+    done = store.episodes_done()
+    if interrupted:
+        print(f"interrupted after {done} of {settings.episodes} episodes; continue with "
+              f"`moghs resume {store.path}`", file=sys.stderr)
+        return 130
+    print(f"{store.path}: {done} episodes, Pareto front of {len(archive)} designs; "
+          f"wrote {designs.name} and {pareto.name}")
+    _print_front(store.pareto_members(), settings.tasks)
+    return 0
+
+
+def _print_front(members, tasks) -> None:
+    if not members:
+        return
+    header = "  ".join(f"{t:>10}" for t in tasks)
+    print(f"{header}  rules")
+    for key, rules, vec in sorted(members, key=lambda m: m[2], reverse=True):
+        print("  ".join(f"{v:>10.4f}" for v in vec) + "  " + ", ".join(map(str, rules)))
+
+
+def run_show_cmd(args) -> int:
+    import numpy as np
+
+    from moghs.experiments.metrics import hypervolume
+    from moghs.experiments.store import RunError, RunStore
+    try:
+        store = RunStore.open(args.run)
+    except RunError as exc:
+        raise UserError(str(exc)) from None
+    settings = store.settings
+    done = store.episodes_done()
+    members = store.pareto_members()
+    points = np.array([m[2] for m in members]) if members else np.zeros((0, len(settings["tasks"])))
+    hv = hypervolume(points) if len(points) else 0.0
+    infos = store.episode_infos()
+    secs = {k: float(np.sum([t.get(k, 0.0) for _, _, t in infos])) for k in ("design", "evaluate", "learn")}
+    if args.json:
+        print_json({"run": str(store.path), "settings": settings, "episodes_done": done,
+                    "hypervolume": hv, "seconds": secs,
+                    "pareto": [{"design_key": k, "rules": r, "rewards": v} for k, r, v in members]})
+        return 0
+    print(f"run        {store.path}")
+    print(f"algorithm  {settings['algo']}   tasks {','.join(settings['tasks'])}   seed {settings['seed']}"
+          f"   preset {settings['preset']}   evaluator {settings['evaluator']}")
+    state = "complete" if done >= settings["episodes"] else "in progress or interrupted"
+    print(f"progress   {done} / {settings['episodes']} episodes ({state})")
+    print(f"time       design {secs['design']:.1f} s, evaluation {secs['evaluate']:.1f} s, "
+          f"learning {secs['learn']:.1f} s")
+    print(f"front      {len(members)} designs, hypervolume {hv:.4f} (reference point: origin)")
+    _print_front(members, settings["tasks"])
+    return 0

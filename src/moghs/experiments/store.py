@@ -1,0 +1,204 @@
+"""Run directories: one SQLite database (WAL) per run, plus CSV exports.
+
+Everything a run needs to be inspected or continued lives in ``run.sqlite``:
+its settings, every evaluation (committed the moment it finishes), every
+episode record, the latest checkpoint (network, optimiser, RNG states; the
+design DAG is rebuilt from the episode records) and the Pareto archive.
+WAL journaling keeps each commit atomic and durable when the process is
+killed at any moment, and lets ``moghs runs show`` read a run in progress.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sqlite3
+import time
+import zlib
+from pathlib import Path
+from typing import Iterable
+
+from moghs import __version__
+from moghs.search.evaluator import EvalOutcome
+from moghs.search.pareto import ParetoArchive
+from moghs.search.run import StoredEvaluation
+
+DB_NAME = "run.sqlite"
+FORMAT_VERSION = 1
+HISTORY_EVERY = 100  # also keep the checkpoint of every 100th episode
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (name TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS evaluations (
+    episode INTEGER PRIMARY KEY, design_key TEXT NOT NULL, rules TEXT NOT NULL,
+    rewards TEXT NOT NULL, reasons TEXT NOT NULL, seeds TEXT NOT NULL, valid INTEGER NOT NULL,
+    seconds REAL NOT NULL, physics_steps INTEGER NOT NULL, created REAL NOT NULL);
+CREATE TABLE IF NOT EXISTS episodes (
+    episode INTEGER PRIMARY KEY, info TEXT NOT NULL, record BLOB NOT NULL,
+    timings TEXT NOT NULL, front_size INTEGER NOT NULL, created REAL NOT NULL);
+CREATE TABLE IF NOT EXISTS checkpoints (slot INTEGER PRIMARY KEY, episode INTEGER NOT NULL,
+    state BLOB NOT NULL);
+CREATE TABLE IF NOT EXISTS pareto (design_key TEXT PRIMARY KEY, rules TEXT NOT NULL,
+    rewards TEXT NOT NULL);
+"""
+
+
+class RunError(ValueError):
+    """A directory that is not a run, or one this version cannot read."""
+
+
+class RunStore:
+    """A run directory. Create with :meth:`create`, reopen with :meth:`open`."""
+
+    def __init__(self, path: Path, conn: sqlite3.Connection):
+        self.path = path
+        self.conn = conn
+
+    # -- lifecycle ---------------------------------------------------------
+    @classmethod
+    def create(cls, path: str | Path, settings: dict) -> "RunStore":
+        path = Path(path)
+        if (path / DB_NAME).exists():
+            raise RunError(f"{path} already holds a run; continue it with `moghs resume {path}`")
+        if path.exists() and (not path.is_dir() or any(path.iterdir())):
+            raise RunError(f"{path} exists and is not an empty directory; choose another --out")
+        path.mkdir(parents=True, exist_ok=True)
+        conn = cls._connect(path / DB_NAME)
+        with conn:
+            conn.executescript(_SCHEMA)
+            conn.executemany("INSERT INTO meta VALUES (?, ?)", [
+                ("format_version", str(FORMAT_VERSION)), ("moghs_version", __version__),
+                ("created", str(time.time())), ("settings", json.dumps(settings, sort_keys=True))])
+        return cls(path, conn)
+
+    @classmethod
+    def open(cls, path: str | Path) -> "RunStore":
+        path = Path(path)
+        db = path / DB_NAME
+        if not db.is_file():
+            raise RunError(f"{path} is not a run directory (no {DB_NAME})")
+        try:
+            conn = cls._connect(db)
+            meta = dict(conn.execute("SELECT name, value FROM meta").fetchall())
+        except sqlite3.DatabaseError as exc:
+            raise RunError(f"{db} is not a readable run database ({exc})") from None
+        version = meta.get("format_version")
+        if version != str(FORMAT_VERSION):
+            raise RunError(f"{path} was written by an incompatible version of moghs (run format "
+                           f"{version}, written by moghs {meta.get('moghs_version', '?')}; this "
+                           f"moghs reads format {FORMAT_VERSION})")
+        return cls(path, conn)
+
+    @staticmethod
+    def _connect(db: Path) -> sqlite3.Connection:
+        conn = sqlite3.connect(db, timeout=30)
+        conn.execute("PRAGMA journal_mode=WAL")
+        conn.execute("PRAGMA synchronous=NORMAL")
+        return conn
+
+    def close(self) -> None:
+        self.conn.close()
+
+    # -- metadata ----------------------------------------------------------
+    @property
+    def settings(self) -> dict:
+        row = self.conn.execute("SELECT value FROM meta WHERE name='settings'").fetchone()
+        return json.loads(row[0])
+
+    def set_meta(self, name: str, value: str) -> None:
+        with self.conn:
+            self.conn.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (name, value))
+
+    def meta(self, name: str) -> str | None:
+        row = self.conn.execute("SELECT value FROM meta WHERE name=?", (name,)).fetchone()
+        return None if row is None else row[0]
+
+    # -- Recorder interface --------------------------------------------------
+    def evaluation(self, episode: int) -> StoredEvaluation | None:
+        row = self.conn.execute("SELECT * FROM evaluations WHERE episode=?", (episode,)).fetchone()
+        return None if row is None else self._eval(row)
+
+    def evaluations(self, upto: int | None = None) -> list[StoredEvaluation]:
+        sql, args = "SELECT * FROM evaluations", ()
+        if upto is not None:
+            sql, args = sql + " WHERE episode <= ?", (upto,)
+        return [self._eval(r) for r in self.conn.execute(sql + " ORDER BY episode", args)]
+
+    @staticmethod
+    def _eval(row) -> StoredEvaluation:
+        episode, key, rules, rewards, reasons, seeds, _, seconds, steps, _ = row
+        outcome = EvalOutcome(json.loads(rewards), json.loads(reasons), seconds, steps)
+        return StoredEvaluation(episode, key, tuple(json.loads(rules)), tuple(json.loads(seeds)), outcome)
+
+    def record_evaluation(self, episode, proposal, outcome) -> None:
+        r = proposal.request
+        with self.conn:
+            self.conn.execute("INSERT INTO evaluations VALUES (?,?,?,?,?,?,?,?,?,?)", (
+                episode, r.key, json.dumps(list(r.rules)), json.dumps(outcome.rewards),
+                json.dumps(outcome.reasons), json.dumps(list(r.seeds)), int(outcome.valid),
+                outcome.seconds, outcome.physics_steps, time.time()))
+
+    def record_episode(self, episode, info, record, timings, checkpoint, archive) -> None:
+        blob = zlib.compress(json.dumps(record, separators=(",", ":")).encode(), 3)
+        with self.conn:
+            self.conn.execute("INSERT OR REPLACE INTO episodes VALUES (?,?,?,?,?,?)", (
+                episode, json.dumps(info), blob, json.dumps(timings), len(archive), time.time()))
+            if checkpoint is not None:
+                self.conn.execute("INSERT OR REPLACE INTO checkpoints VALUES (0, ?, ?)",
+                                  (episode, checkpoint))
+                if (episode + 1) % HISTORY_EVERY == 0:
+                    self.conn.execute("INSERT OR REPLACE INTO checkpoints VALUES (?, ?, ?)",
+                                      (episode + 1, episode, checkpoint))
+            self.conn.execute("DELETE FROM pareto")
+            self.conn.executemany("INSERT INTO pareto VALUES (?,?,?)", [
+                (str(k), json.dumps(list(rules)), json.dumps(list(v)))
+                for k, rules, v in archive.members()])
+
+    def episode_records(self, upto: int) -> Iterable[tuple[int, dict]]:
+        for episode, blob in self.conn.execute(
+                "SELECT episode, record FROM episodes WHERE episode <= ? ORDER BY episode", (upto,)):
+            yield episode, json.loads(zlib.decompress(blob))
+
+    def latest_checkpoint(self) -> tuple[int, bytes] | None:
+        row = self.conn.execute("SELECT episode, state FROM checkpoints WHERE slot=0").fetchone()
+        return None if row is None else (row[0], row[1])
+
+    # -- reading -----------------------------------------------------------
+    def episodes_done(self) -> int:
+        row = self.conn.execute("SELECT MAX(episode) FROM episodes").fetchone()
+        return 0 if row[0] is None else row[0] + 1
+
+    def episode_infos(self) -> list[tuple[int, dict, dict]]:
+        return [(e, json.loads(i), json.loads(t)) for e, i, t in
+                self.conn.execute("SELECT episode, info, timings FROM episodes ORDER BY episode")]
+
+    def pareto_members(self) -> list[tuple[str, list[int], list[float]]]:
+        return [(k, json.loads(r), json.loads(v)) for k, r, v in
+                self.conn.execute("SELECT design_key, rules, rewards FROM pareto")]
+
+    # -- exports -----------------------------------------------------------
+    def export_csv(self, objectives: list[str], invalid_reward: float) -> tuple[Path, Path]:
+        """designs.csv (one row per evaluation) and pareto.csv, RoboGrammar-compatible first columns."""
+        infos = {e: i for e, i, _ in self.episode_infos()}
+        designs = self.path / "designs.csv"
+        with designs.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["rule_seq", "reward", "opt_seed", "episode", "design_key"]
+                       + [f"reward_{o}" for o in objectives] + [f"opt_seed_{o}" for o in objectives]
+                       + [f"w_{o}" for o in objectives] + ["num_samples", "valid", "reason"])
+            for ev in self.evaluations():
+                vec = ev.outcome.vector(invalid_reward)
+                info = infos.get(ev.episode, {})
+                weight = info.get("weight") or [""] * len(objectives)
+                scalar = float(sum(a * b for a, b in zip(weight, vec))) if info.get("weight") else float(vec[0])
+                reason = "; ".join(r for r in ev.outcome.reasons if r)
+                w.writerow([str(list(ev.rules)), scalar, ev.seeds[0], ev.episode, ev.key]
+                           + list(vec) + list(ev.seeds) + list(weight)
+                           + [info.get("num_samples", ""), int(ev.outcome.valid), reason])
+        pareto = self.path / "pareto.csv"
+        with pareto.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["rule_seq", "design_key"] + [f"reward_{o}" for o in objectives])
+            for key, rules, vec in sorted(self.pareto_members(), key=lambda m: m[2], reverse=True):
+                w.writerow([str(rules), key] + vec)
+        return designs, pareto

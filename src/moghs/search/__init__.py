@@ -1,0 +1,13 @@
+"""Search layer: algorithms (random, GHS, discrete weights, MOGHS), the design DAG,
+the Pareto archive, evaluation dispatch and the resumable episode loop."""
+
+from .algorithms import ALGORITHMS, Algorithm, SearchError, UnknownAlgorithmError, algorithm_class
+from .evaluator import EvalOutcome, EvalRequest, Evaluator, MockEvaluator, TaskEvaluator
+from .pareto import ParetoArchive
+from .run import MemoryRecorder, Progress, ResumeError, run_search
+from .session import SearchSettings, build
+
+__all__ = ["ALGORITHMS", "Algorithm", "SearchError", "UnknownAlgorithmError", "algorithm_class",
+           "EvalOutcome", "EvalRequest", "Evaluator", "MockEvaluator", "TaskEvaluator",
+           "ParetoArchive", "MemoryRecorder", "Progress", "ResumeError", "run_search",
+           "SearchSettings", "build"]

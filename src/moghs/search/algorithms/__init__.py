@@ -1,0 +1,8 @@
+"""Search algorithms behind one interface and one registry (``moghs search --algo NAME``)."""
+
+from .base import (ALGORITHMS, Algorithm, Proposal, SearchError, UnknownAlgorithmError,
+                   algorithm_class, register_algorithm)
+from . import dweights, ghs, moghs  # noqa: F401  (register the built-in algorithms)
+
+__all__ = ["ALGORITHMS", "Algorithm", "Proposal", "SearchError", "UnknownAlgorithmError",
+           "algorithm_class", "register_algorithm"]

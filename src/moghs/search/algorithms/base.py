@@ -1,0 +1,139 @@
+"""The interface every search algorithm implements, and the registry that names them.
+
+An episode has three phases: ``propose`` (design phase: pick the design to
+evaluate), evaluation (done by the driver through an Evaluator, so that a
+killed run never repeats a finished evaluation), and ``observe`` (bookkeeping
+and learning). ``observe`` returns a JSON-able record of the episode; the
+part of the algorithm's state that is not network weights or RNG state must
+be rebuildable by :meth:`Algorithm.replay` from those records, which is how a
+run resumes from a small checkpoint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ..evaluator import EvalOutcome, EvalRequest
+from moghs.grammar import design_key
+
+from ..space import DesignSpace
+
+
+class SearchError(RuntimeError):
+    """The search cannot continue (for example: no valid design is reachable)."""
+
+
+@dataclasses.dataclass
+class Proposal:
+    """The design an episode evaluates, and what the design phase knew about it."""
+    request: EvalRequest
+    info: dict  # JSON-able: weight, predictions, candidate count, ...
+    path: list[str]  # state keys from the initial state to the design
+
+
+class Algorithm:
+    name: ClassVar[str] = ""
+    description: ClassVar[str] = ""
+    config_class: ClassVar[type] = object
+
+    def __init__(self, config, objectives: tuple[str, ...], space: DesignSpace):
+        self.config = config
+        self.objectives = tuple(objectives)
+        self.m = len(objectives)
+        self.space = space
+        self.rng = np.random.default_rng(config.seed)
+
+    @property
+    def episodes(self) -> int:
+        return self.config.episodes
+
+    def propose(self, episode: int) -> Proposal:
+        raise NotImplementedError
+
+    def observe(self, episode: int, proposal: Proposal, outcome: EvalOutcome) -> dict:
+        raise NotImplementedError
+
+    def replay(self, episode: int, record: dict) -> None:
+        """Rebuild non-network state from an episode record (see module docstring)."""
+
+    # -- checkpoints ---------------------------------------------------------
+    def state(self) -> dict[str, Any]:
+        """Network, optimiser and RNG state (picklable)."""
+        return {"rng": self.rng.bit_generator.state}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        self.rng.bit_generator.state = state["rng"]
+
+    def progress(self) -> dict:
+        """Numbers for the progress display (e.g. current epsilon)."""
+        return {}
+
+    # -- helpers -------------------------------------------------------------
+    def draw_seeds(self) -> tuple[int, ...]:
+        return tuple(int(s) for s in self.rng.integers(0, 2 ** 31 - 1, size=self.m))
+
+    def random_design(self, depth: int, max_tries: int) -> tuple[str, list[int], list[str]]:
+        """Uniform random rule choices until complete (or depth), retried until valid."""
+        space = self.space
+        for _ in range(max_tries):
+            key, g, rules, path = space.initial, space.initial_graph, [], [space.initial]
+            for _ in range(depth):
+                options = space.applicable(key, g)
+                if not options:
+                    break
+                rule = options[int(self.rng.integers(len(options)))]
+                g = space.grammar.try_apply(g, rule)
+                rules.append(rule)
+                key = design_key(g)
+                space.remember(key, g, tuple(rules))
+                path.append(key)
+                if space.is_terminal(key):
+                    break
+            if self.space.is_valid_design(key):
+                return key, rules, path
+        raise SearchError(f"no valid design in {max_tries} random derivations")
+
+
+ALGORITHMS: dict[str, type[Algorithm]] = {}
+
+
+def register_algorithm(name: str, description: str):
+    def deco(cls):
+        if name in ALGORITHMS:
+            raise ValueError(f"algorithm '{name}' is already registered")
+        cls.name, cls.description = name, description
+        ALGORITHMS[name] = cls
+        return cls
+    return deco
+
+
+class UnknownAlgorithmError(KeyError, ValueError):
+    def __init__(self, name):
+        self.name = name
+        super().__init__(name)
+
+    def __str__(self):
+        return f"unknown algorithm '{self.name}'; known algorithms: {', '.join(sorted(ALGORITHMS))}"
+
+
+def algorithm_class(name: str) -> type[Algorithm]:
+    try:
+        return ALGORITHMS[name]
+    except KeyError:
+        raise UnknownAlgorithmError(name) from None
+
+
+def torch_state_bytes(obj) -> bytes:
+    import torch
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    return buf.getvalue()
+
+
+def torch_state_load(data: bytes):
+    import torch
+    return torch.load(io.BytesIO(data), weights_only=False)

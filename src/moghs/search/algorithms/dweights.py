@@ -1,0 +1,76 @@
+"""The discrete-weights baseline (spec search.md §5.2).
+
+Eleven independent GHS runs, one per weight (i/10, 1 − i/10), each on its
+share of the evaluation budget (2000 episodes: 9 × 182 + 2 × 181) and each
+with its ε schedule over its own share. Every design still gets all
+objectives evaluated; the run's result is the front of all vectors.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..config import DWeightsConfig
+from ..weights import split_budget, weight_grid
+from .base import Algorithm, register_algorithm
+from .ghs import GHS
+
+
+@register_algorithm("dweights", "discrete weights: 11 GHS sub-runs on fixed weighted sums (2 objectives)")
+class DiscreteWeights(Algorithm):
+    config_class = DWeightsConfig
+
+    def __init__(self, config, objectives, space, encoder=None):
+        super().__init__(config, objectives, space)
+        from moghs.heuristic import FeatureEncoder
+        self.grid = weight_grid(self.m, config.grid_steps)  # raises for m != 2
+        self.budget = split_budget(config.episodes, len(self.grid))
+        self.starts = np.concatenate([[0], np.cumsum(self.budget)])
+        self.encoder = encoder or FeatureEncoder(space.grammar)
+        self.sub_index = -1
+        self.sub: GHS | None = None
+
+    def _locate(self, episode: int) -> tuple[int, int]:
+        i = int(np.searchsorted(self.starts, episode, side="right") - 1)
+        return i, episode - int(self.starts[i])
+
+    def _sub_run(self, i: int) -> GHS:
+        if i != self.sub_index:
+            seed = int(np.random.SeedSequence([self.config.seed, i]).generate_state(1)[0] >> 1)
+            fields = {f.name: getattr(self.config, f.name) for f in dataclasses.fields(self.config)
+                      if f.name in {g.name for g in dataclasses.fields(GHS.config_class)}}
+            fields.update(episodes=self.budget[i], seed=seed, weight=tuple(self.grid[i].tolist()))
+            self.sub = GHS(GHS.config_class(**fields), self.objectives, self.space, self.encoder)
+            self.sub_index = i
+        return self.sub
+
+    def propose(self, episode):
+        i, j = self._locate(episode)
+        prop = self._sub_run(i).propose(j)
+        prop.info["sub_run"] = i
+        prop.info["weight"] = self.grid[i].tolist()
+        return prop
+
+    def observe(self, episode, proposal, outcome):
+        i, j = self._locate(episode)
+        record = self._sub_run(i).observe(j, proposal, outcome)
+        record["sub_run"] = i
+        return record
+
+    def replay(self, episode, record):
+        i, j = self._locate(episode)
+        self._sub_run(i).replay(j, record)
+
+    def state(self):
+        return {"sub_index": self.sub_index, "sub": self.sub.state() if self.sub else None}
+
+    def load_state(self, state):
+        if state["sub"] is not None:
+            self._sub_run(state["sub_index"]).load_state(state["sub"])
+
+    def progress(self):
+        out = self.sub.progress() if self.sub else {}
+        out["sub_run"] = self.sub_index
+        return out

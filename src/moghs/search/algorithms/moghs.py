@@ -1,0 +1,134 @@
+"""MOGHS: multi-objective graph heuristic search (spec search.md §4).
+
+Per episode: sample a preference w; roll out K candidates ε-greedily on
+w·V(child, w), skipping states known to be invalid; evaluate the best
+candidate on all objectives; record every rollout transition in the design
+DAG, whose per-state Pareto fronts supply the learning targets
+V̂(s, w) = argmax_{r in front(s)} w·r for N_w sampled weights per state.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..config import MOGHSConfig
+from ..dag import DesignDAG
+from ..evaluator import EvalRequest
+from ..schedule import epsilon
+from ..weights import sample_weights
+from .base import Algorithm, Proposal, register_algorithm
+from .ghs import _encodings, _Learner
+from .rollouts import RolloutHooks, lockstep_rollouts
+
+
+@register_algorithm("moghs", "multi-objective GHS: one universal heuristic V(d, w) over sampled preferences")
+class MOGHS(Algorithm):
+    config_class = MOGHSConfig
+
+    def __init__(self, config, objectives, space, encoder=None):
+        super().__init__(config, objectives, space)
+        from moghs.heuristic import FeatureEncoder, UniversalHeuristic
+        torch.manual_seed(config.seed)
+        self.encoder = encoder or FeatureEncoder(space.grammar)
+        self.learner = _Learner(UniversalHeuristic(self.encoder, self.m, config.max_nodes),
+                                config.lr, config.seed, config.torch_threads)
+        self.dag = DesignDAG(self.m, space.initial)
+        self.counts: dict = {}
+        self._eps = (1.0, 1.0)
+        self._w = None
+
+    # -- design phase --------------------------------------------------------
+    def _score_under(self, w):
+        net = self.learner.net
+
+        def score(keys):
+            net.eval()
+            return net.scores(_encodings(self.space, self.encoder, keys), w)
+        return score
+
+    def _hooks(self) -> RolloutHooks:
+        dag, c = self.dag, self.config
+
+        def child_filter(key, kids):
+            return {a: kg for a, kg in kids.items() if not dag.is_invalid(kg[0])}
+
+        def on_expand(key, kids):
+            dag.expand(key, tuple(k for k, _ in kids.values()))
+
+        space = self.space
+
+        def on_transition(parent, child, depth):
+            dag.add_edge(parent, child, depth, space.derivation(child))
+
+        def on_fail(key, reason):
+            dag.mark_invalid(key, reason)
+
+        return RolloutHooks(child_filter, on_expand, on_transition, on_fail, lambda: dag.exhausted)
+
+    def propose(self, episode: int) -> Proposal:
+        c = self.config
+        eps = epsilon(episode, c.episodes, c.eps_start, c.eps_end, c.eps_decay, c.eps_schedule)
+        eps_sample = epsilon(episode, c.episodes, c.eps_sample_start, c.eps_sample_end,
+                             c.eps_sample_decay, c.eps_sample_schedule)
+        self._eps = (eps, eps_sample)
+        w = sample_weights(self.rng, self.m, norm=c.weight_norm).astype(np.float32)
+        self._w = w
+        k = 1 if self.rng.random() < eps_sample else c.num_samples
+        score = self._score_under(w)
+        cands = lockstep_rollouts(self.space, self.rng, k, c.depth, eps, score, c.max_trials,
+                                  self._hooks(), self.counts)
+        encs = _encodings(self.space, self.encoder, [cd.key for cd in cands])
+        self.learner.net.eval()
+        values = self.learner.net.predict(encs, w)
+        scores = values @ w
+        best = int(np.argmax(scores))
+        chosen = cands[best]
+        info = {"weight": w.tolist(), "eps": eps, "eps_sample": eps_sample, "num_samples": k,
+                "predicted": values[best].tolist(),
+                "repeated": self.dag.front(chosen.key) is not None}
+        return Proposal(EvalRequest(chosen.key, tuple(chosen.rules), self.draw_seeds()), info,
+                        chosen.path)
+
+    # -- after evaluation ----------------------------------------------------
+    def observe(self, episode, proposal, outcome) -> dict:
+        self.dag.evaluated(proposal.request.key, outcome.vector(self.config.invalid_reward))
+        record = {"dag": self.dag.take_log()}
+        record["loss"] = self.learn()
+        return record
+
+    def replay(self, episode, record) -> None:
+        self.dag.replay(record["dag"], self.space.register)
+
+    def learn(self) -> float | None:
+        c, pool = self.config, self.dag.pool
+        if not pool or c.opt_iter == 0:
+            return None
+        net = self.learner.net
+        net.train()
+        losses = []
+        for _ in range(c.opt_iter):
+            n = min(len(pool), c.batch_size)
+            idx = self.rng.choice(len(pool), size=n, replace=False)
+            keys = [pool[i] for i in idx]
+            weights = sample_weights(self.rng, self.m, c.num_weights, c.weight_norm)
+            targets = self.dag.targets(keys, weights)  # [n, n_w, m]
+            encs = _encodings(self.space, self.encoder, keys)
+            self.learner.opt.zero_grad(set_to_none=True)
+            loss = net.loss_grid(encs, weights.astype(np.float32), targets.astype(np.float32))
+            loss.backward()
+            self.learner.opt.step()
+            losses.append(float(loss.detach()))
+        return float(np.mean(losses))
+
+    def state(self):
+        return {"rng": self.rng.bit_generator.state, "learner": self.learner.state(),
+                "torch_rng": torch.get_rng_state()}
+
+    def load_state(self, state):
+        self.rng.bit_generator.state = state["rng"]
+        self.learner.load(state["learner"])
+        torch.set_rng_state(state["torch_rng"])
+
+    def progress(self) -> dict:
+        return {"eps": self._eps[0], "dag_states": len(self.dag.nodes), "pool": len(self.dag.pool)}

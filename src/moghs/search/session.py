@@ -1,0 +1,104 @@
+"""Build an algorithm and its evaluator from a run's settings (new runs and resumed ones alike).
+
+The settings are plain JSON (stored in the run), so a resumed run is rebuilt
+exactly as it was started.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from moghs.config import ConfigError, with_overrides
+from moghs.control.config import planner_preset
+from moghs.grammar import load_grammar
+
+from .algorithms import algorithm_class
+from .evaluator import Evaluator, MockEvaluator, TaskEvaluator
+from .space import DesignSpace
+
+EVALUATORS = ("tasks", "mock")
+
+
+@dataclasses.dataclass
+class SearchSettings:
+    algo: str
+    tasks: list[str]
+    episodes: int = 2000
+    seed: int = 0
+    grammar: str = "terrestrial"
+    preset: str = "paper"
+    planner_overrides: dict = dataclasses.field(default_factory=dict)
+    algo_overrides: dict = dataclasses.field(default_factory=dict)
+    workers: int = 0
+    evaluator: str = "tasks"
+    checkpoint_every: int = 1
+
+    def validate(self) -> None:
+        from moghs.tasks import TASKS, UnknownTaskError
+        cls = algorithm_class(self.algo)  # raises UnknownAlgorithmError
+        if not self.tasks:
+            raise ConfigError("at least one task is needed")
+        if len(set(self.tasks)) != len(self.tasks):
+            raise ConfigError("a task is named twice")
+        if self.evaluator not in EVALUATORS:
+            raise ConfigError(f"unknown evaluator '{self.evaluator}'; known: {', '.join(EVALUATORS)}")
+        if self.evaluator == "tasks":
+            for t in self.tasks:
+                if t not in TASKS:
+                    raise UnknownTaskError(t)
+        if self.episodes < 1:
+            raise ConfigError(f"episodes must be at least 1, got {self.episodes}")
+        if self.workers < 0:
+            raise ConfigError("workers must be 0 (all cores) or more")
+        if self.checkpoint_every < 1:
+            raise ConfigError("checkpoint_every must be at least 1")
+        self.algorithm_config()
+        planner_preset(self.preset, self.planner_overrides)
+        if cls.name == "dweights" and len(self.tasks) != 2:
+            raise ConfigError(f"dweights is defined for two objectives, got {len(self.tasks)} "
+                              "(the paper skips it for three)")
+        if cls.name == "ghs":
+            weight = self.algorithm_config().weight
+            if weight is None and len(self.tasks) != 1:
+                raise ConfigError("ghs optimises one objective: name one task, or give a weight "
+                                  "vector (--set weight=0.5,0.5)")
+            if weight is not None and len(weight) != len(self.tasks):
+                raise ConfigError(f"the weight vector has {len(weight)} entries but there are "
+                                  f"{len(self.tasks)} tasks")
+
+    def algorithm_config(self):
+        cls = algorithm_class(self.algo)
+        overrides = dict(self.algo_overrides)
+        if "weight" in overrides and isinstance(overrides["weight"], str):
+            try:
+                overrides["weight"] = tuple(float(x) for x in overrides["weight"].split(","))
+            except ValueError:
+                raise ConfigError(f"weight must be numbers separated by commas, got "
+                                  f"{overrides['weight']!r}") from None
+        base = cls.config_class(episodes=self.episodes, seed=self.seed)
+        if "episodes" in overrides or "seed" in overrides:
+            raise ConfigError("set episodes and seed with --episodes and --seed")
+        return with_overrides(base, overrides)
+
+    def to_json(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict) -> "SearchSettings":
+        return cls(**data)
+
+
+def build(settings: SearchSettings):
+    """(algorithm, evaluator) for the settings; the caller closes the evaluator."""
+    grammar = load_grammar(settings.grammar)
+    space = DesignSpace(grammar)
+    cls = algorithm_class(settings.algo)
+    algo = cls(settings.algorithm_config(), tuple(settings.tasks), space)
+    evaluator: Evaluator
+    if settings.evaluator == "mock":
+        evaluator = MockEvaluator(settings.tasks, settings.grammar)
+    else:
+        evaluator = TaskEvaluator(settings.tasks, settings.grammar,
+                                  planner_preset(settings.preset, settings.planner_overrides),
+                                  settings.workers)
+    return algo, evaluator

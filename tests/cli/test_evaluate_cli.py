@@ -1,0 +1,209 @@
+"""``moghs evaluate`` and ``moghs tasks`` (README "Commands"; spec evaluation.md §8, §12 item 9).
+
+In-process through ``moghs.cli.main.main(argv)`` with ``capsys``; one case runs
+``python -m moghs`` in a subprocess to check the module entry point. Every planner run uses
+the ``quick`` preset, and task lists have at most one planner task so that no worker
+processes are spawned.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from moghs.cli.main import main
+from moghs.grammar import load_grammar
+from moghs.robot import build_normalized_robot, presimulate
+
+SINGLE_LINK = "0, 7, 6, 3"
+BIPED = "0, 7, 6, 2, 17, 8, 5"
+# a random derivation of the terrestrial grammar (random.Random(4)) whose limbs interpenetrate
+SELF_COLLIDING = ("0, 7, 2, 16, 11, 4, 4, 4, 1, 14, 19, 11, 18, 1, 4, 18, 10, 6, 4, 4, 3, 8, 5, "
+                  "2, 14, 14, 9, 8, 14, 8, 8, 4, 19, 8, 9, 5, 8, 8")
+RESULT_KEYS = {"task", "reward", "valid", "reason", "seconds", "physics_steps"}
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def run_json(capsys, *argv):
+    code, out, err = run(capsys, *argv)
+    assert code == 0, err
+    return json.loads(out)
+
+
+def evaluate_json(capsys, *extra):
+    return run_json(capsys, "evaluate", *extra, "--preset", "quick", "--json")
+
+
+# --------------------------------------------------------------------------- evaluate
+
+
+def test_evaluate_json_per_task_fields(capsys):
+    info = evaluate_json(capsys, "--task", "flat,design", "--rules", SINGLE_LINK)
+    assert info["rules"] == [0, 7, 6, 3]
+    assert info["seed"] == 0 and info["preset"] == "quick"
+    results = info["results"]
+    assert [r["task"] for r in results] == ["flat", "design"]
+    for r in results:
+        assert set(r) == RESULT_KEYS
+        assert r["valid"] is True and r["reason"] is None
+        assert isinstance(r["seconds"], float) and r["seconds"] >= 0
+        assert isinstance(r["physics_steps"], int)
+    flat, design = results
+    assert flat["reward"] == pytest.approx(4.0, abs=1e-6)
+    assert flat["physics_steps"] == 16 * 16  # quick: 16 control steps; zero DOF: no planning
+    assert design["reward"] == 10.0 and design["physics_steps"] == 0
+
+
+def test_evaluate_table_output(capsys):
+    code, out, err = run(capsys, "evaluate", "--task", "design,flat", "--rules", SINGLE_LINK,
+                         "--preset", "quick")
+    assert code == 0, err
+    lines = out.strip().splitlines()
+    assert lines[0].split()[:2] == ["task", "reward"]
+    assert lines[1].split()[0] == "design" and lines[2].split()[0] == "flat"
+    assert "10.0000" in lines[1]
+
+
+def test_evaluate_planned_task_reports_steps(capsys):
+    info = evaluate_json(capsys, "--task", "flat", "--rules", BIPED, "--set", "episode_len=4",
+                         "--set", "samples=8", "--threads", "1")
+    (r,) = info["results"]
+    assert r["valid"] is True
+    # quick: 16 first samples, H = 4, interval 16; here 4 control steps with 8 samples
+    assert r["physics_steps"] == 16 * 4 * 16 + 4 * (8 * 4 * 16 + 16)
+
+
+def test_evaluate_seed_changes_planned_result(capsys):
+    base = ["--task", "flat", "--rules", BIPED, "--set", "episode_len=4", "--threads", "1"]
+    a = evaluate_json(capsys, *base, "--seed", "0")["results"][0]
+    b = evaluate_json(capsys, *base, "--seed", "0")["results"][0]
+    c = evaluate_json(capsys, *base, "--seed", "5")["results"][0]
+    assert a["reward"] == b["reward"]
+    assert a["reward"] != c["reward"]
+
+
+def test_unknown_task_exits_2_listing_names(capsys):
+    code, out, err = run(capsys, "evaluate", "--task", "flat,nope", "--rules", SINGLE_LINK,
+                         "--preset", "quick")
+    assert code == 2 and out == ""
+    assert "nope" in err
+    for name in ("flat", "lowpower", "wall", "jump", "spin", "design", "height"):
+        assert name in err
+    assert "Traceback" not in err
+
+
+def test_bad_set_field_exits_2_naming_the_field(capsys):
+    code, out, err = run(capsys, "evaluate", "--task", "flat", "--rules", SINGLE_LINK,
+                         "--preset", "quick", "--set", "samplez=3")
+    assert code == 2 and "samplez" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("override, field", [("samples=many", "samples"), ("horizon=1", "horizon"),
+                                             ("nonsense", "nonsense")])
+def test_bad_set_value_exits_2(capsys, override, field):
+    code, _, err = run(capsys, "evaluate", "--task", "flat", "--rules", SINGLE_LINK,
+                       "--preset", "quick", "--set", override)
+    assert code == 2 and field in err, err
+
+
+def test_bad_preset_exits_2(capsys):
+    code, out, err = run(capsys, "evaluate", "--task", "flat", "--rules", SINGLE_LINK,
+                         "--preset", "fastest")
+    assert code == 2
+    assert "fastest" in err and "paper" in err and "quick" in err
+
+
+def test_task_named_twice_exits_2(capsys):
+    code, _, err = run(capsys, "evaluate", "--task", "flat,flat", "--rules", SINGLE_LINK,
+                       "--preset", "quick")
+    assert code == 2 and "twice" in err
+
+
+def test_inapplicable_rule_exits_2(capsys):
+    code, _, err = run(capsys, "evaluate", "--task", "design", "--rules", "0, 5",
+                       "--preset", "quick")
+    assert code == 2 and "Traceback" not in err
+
+
+def test_save_inputs_then_replay_gives_the_same_reward(capsys, tmp_path):
+    path = tmp_path / "inputs.npy"
+    base = ["--task", "flat", "--rules", BIPED, "--set", "episode_len=6", "--threads", "1"]
+    planned = evaluate_json(capsys, *base, "--save-inputs", str(path))["results"][0]
+    saved = np.load(path)
+    assert saved.shape == (6, 2)
+    replayed = evaluate_json(capsys, *base, "--replay", str(path), "--seed", "9")["results"][0]
+    assert replayed["valid"] and planned["valid"]
+    assert replayed["reward"] == planned["reward"]
+    assert replayed["physics_steps"] == 6 * 16 < planned["physics_steps"]
+
+
+def test_save_and_replay_several_tasks_use_per_task_files(capsys, tmp_path):
+    path = tmp_path / "run.npy"
+    base = ["--task", "flat,design", "--rules", BIPED, "--set", "episode_len=4", "--threads", "1"]
+    planned = evaluate_json(capsys, *base, "--save-inputs", str(path))["results"]
+    assert (tmp_path / "run.flat.npy").exists()
+    assert not (tmp_path / "run.design.npy").exists()  # design tasks have no inputs
+    replayed = evaluate_json(capsys, *base, "--replay", str(path))["results"]
+    assert [r["reward"] for r in replayed] == [r["reward"] for r in planned]
+
+
+def test_replay_missing_file_exits_2(capsys, tmp_path):
+    code, _, err = run(capsys, "evaluate", "--task", "flat", "--rules", BIPED, "--preset", "quick",
+                       "--replay", str(tmp_path / "missing.npy"))
+    assert code == 2 and "missing.npy" in err
+
+
+def test_self_colliding_design_is_invalid_with_exit_0(capsys):
+    rules = [int(x) for x in SELF_COLLIDING.split(",")]
+    assert presimulate(build_normalized_robot(load_grammar().derive(rules))).self_collision
+    info = evaluate_json(capsys, "--task", "flat,design,height", "--rules", SELF_COLLIDING)
+    for r in info["results"]:
+        assert r["valid"] is False and r["reward"] is None
+        assert "self-collision" in r["reason"]
+
+
+def test_incomplete_design_is_invalid_with_exit_0(capsys):
+    info = evaluate_json(capsys, "--task", "flat,design", "--rules", "0, 7")
+    for r in info["results"]:
+        assert r["valid"] is False and r["reward"] is None and "not complete" in r["reason"]
+
+
+# --------------------------------------------------------------------------- tasks
+
+
+def test_tasks_lists_names_and_kinds(capsys):
+    code, out, err = run(capsys, "tasks")
+    assert code == 0 and err == ""
+    rows = {line.split()[0]: line.split()[1] for line in out.strip().splitlines()}
+    expected = {"flat": "mpc", "lowpower": "mpc", "wall": "mpc", "jump": "mpc", "spin": "mpc",
+                "design": "design", "height": "passive", "ridged": "mpc", "frozen": "mpc"}
+    for name, kind in expected.items():
+        assert rows.get(name) == kind, (name, rows.get(name))
+
+
+def test_tasks_json(capsys):
+    rows = run_json(capsys, "tasks", "--json")
+    assert all(set(r) == {"name", "kind", "description"} for r in rows)
+    kinds = {r["name"]: r["kind"] for r in rows}
+    assert kinds["design"] == "design" and kinds["height"] == "passive" and kinds["spin"] == "mpc"
+    assert [r["name"] for r in rows] == sorted(kinds)
+
+
+def test_module_entry_point_evaluate():
+    proc = subprocess.run([sys.executable, "-m", "moghs", "evaluate", "--task", "design",
+                           "--rules", SINGLE_LINK, "--json"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["results"][0]["reward"] == 10.0
+    bad = subprocess.run([sys.executable, "-m", "moghs", "evaluate", "--task", "nope",
+                          "--rules", SINGLE_LINK], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "known tasks" in bad.stderr
