@@ -102,7 +102,7 @@ class MainSimulation:
         """Apply input u for one control step; returns its rewards and a blow-up reason."""
         model, world = self.world.model, self.world
         if not np.all(np.isfinite(u)):
-            return np.zeros(0), "non-finite control input"
+            return np.zeros(0), "non-finite control input (treated as a blow-up)"
         start_time = self.state[world.offsets["time"]]
         ctrl = np.broadcast_to(u, (1, self.interval, model.nu))
         warm = self.data.qacc_warmstart.copy()[None]
