@@ -55,6 +55,8 @@ from typing import Any
 import moocore
 import numpy as np
 
+from moghs.search.pareto import as_points
+
 __all__ = [
     "hypervolume",
     "hypervolume_min_ref",
@@ -67,17 +69,7 @@ __all__ = [
 
 
 def _matrix(points: Any, name: str, m: int | None = None) -> np.ndarray:
-    arr = np.asarray(points, dtype=np.float64)
-    if arr.size == 0:
-        if m is None:
-            m = arr.shape[-1] if arr.ndim == 2 else 0
-        return np.empty((0, m), dtype=np.float64)
-    if arr.ndim == 1:
-        arr = arr.reshape(1, -1)
-    if arr.ndim != 2:
-        raise ValueError(f"{name}: expected an array of points [n, m], got shape {arr.shape}")
-    if m is not None and arr.shape[1] != m:
-        raise ValueError(f"{name}: expected {m} objectives, got {arr.shape[1]}")
+    arr = as_points(points, m, name)
     if not np.isfinite(arr).all():
         raise ValueError(f"{name}: points must be finite")
     return arr

@@ -9,13 +9,6 @@ Typical use::
     V.scores(children, w)                              # w · V(child, w), one per child
 """
 
-import os
-
-# With torch's default busy-waiting OpenMP threads, a learning step slows
-# down some 40x whenever another process (an evaluation worker, say) holds a
-# core; passive waiting avoids that. Only effective before torch loads.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
 from .features import NUM_BASE_FEATURES, FeatureEncoder, pad_batch
 from .network import Block, GraphHeuristic, num_clusters
 from .universal import ScalarHeuristic, UniversalHeuristic

@@ -19,10 +19,11 @@ from .pareto import merge_front
 
 
 class DagNode:
-    __slots__ = ("parents", "children", "invalid", "min_depth", "front", "r_eval")
+    __slots__ = ("parents", "listed_by", "children", "invalid", "min_depth", "front", "r_eval")
 
     def __init__(self, depth: int):
-        self.parents: dict[str, None] = {}  # insertion-ordered set
+        self.parents: dict[str, None] = {}  # rollout transitions into this node (ordered set)
+        self.listed_by: dict[str, None] = {}  # expanded states that have this node as a child
         self.children: tuple[str, ...] | None = None  # all children, once expanded
         self.invalid: str | None = None  # the reason, once invalid
         self.min_depth = depth
@@ -67,7 +68,7 @@ class DesignDAG:
         self.log.append(("x", key, list(children)))
         n.children = tuple(children)
         for c in children:
-            self.node(c, n.min_depth + 1)
+            self.node(c, n.min_depth + 1).listed_by[key] = None
         if children and all(self.is_invalid(c) for c in children):
             self._invalidate(key, "every child is invalid")
 
@@ -130,7 +131,9 @@ class DesignDAG:
             if n.invalid is not None:
                 continue
             n.invalid = why
-            for p in n.parents:
+            if n.front is not None and k in self.pool:  # never train on invalid states
+                self.pool.remove(k)
+            for p in dict.fromkeys([*n.parents, *n.listed_by]):
                 pn = self.nodes[p]
                 if pn.invalid is None and pn.children is not None and \
                         all(self.is_invalid(c) for c in pn.children):

@@ -40,7 +40,7 @@ __all__ = [
 _PAIRWISE_MAX = 256
 
 
-def _as_matrix(points: Any, m: int | None = None) -> np.ndarray:
+def as_points(points: Any, m: int | None = None, name: str = "points") -> np.ndarray:
     """``points`` as a float64 array [n, m]; a flat vector is one point, empty gives [0, m]."""
     arr = np.asarray(points, dtype=np.float64)
     if arr.size == 0:
@@ -50,10 +50,13 @@ def _as_matrix(points: Any, m: int | None = None) -> np.ndarray:
     if arr.ndim == 1:
         arr = arr.reshape(1, -1)
     if arr.ndim != 2:
-        raise ValueError(f"expected an array of points [n, m], got shape {arr.shape}")
+        raise ValueError(f"{name}: expected an array of points [n, m], got shape {arr.shape}")
     if m is not None and arr.shape[1] != m:
-        raise ValueError(f"expected {m} objectives, got {arr.shape[1]}")
+        raise ValueError(f"{name}: expected {m} objectives, got {arr.shape[1]}")
     return arr
+
+
+_as_matrix = as_points
 
 
 def dominates(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray) -> bool:

@@ -54,8 +54,28 @@ def _encodings(space, encoder, keys):
     return [encoder.encode(space.graph(k), key=k) for k in keys]
 
 
+class LearningAlgorithm(Algorithm):
+    """An algorithm with a heuristic network (``self.learner``): checkpoints hold the
+    network, the optimiser and both RNG states."""
+
+    learner: _Learner
+    _eps: tuple[float, float] = (1.0, 1.0)
+
+    def state(self):
+        return {"rng": self.rng.bit_generator.state, "learner": self.learner.state(),
+                "torch_rng": torch.get_rng_state()}
+
+    def load_state(self, state):
+        self.rng.bit_generator.state = state["rng"]
+        self.learner.load(state["learner"])
+        torch.set_rng_state(state["torch_rng"])
+
+    def progress(self) -> dict:
+        return {"eps": self._eps[0]}
+
+
 @register_algorithm("ghs", "graph heuristic search on one objective or a fixed weighted sum")
-class GHS(Algorithm):
+class GHS(LearningAlgorithm):
     config_class = GHSConfig
 
     def __init__(self, config, objectives, space, encoder=None):
@@ -140,15 +160,3 @@ class GHS(Algorithm):
             losses.append(net.train_step(self.learner.opt, _encodings(self.space, self.encoder, keys),
                                          targets))
         return float(np.mean(losses))
-
-    def state(self):
-        return {"rng": self.rng.bit_generator.state, "learner": self.learner.state(),
-                "torch_rng": torch.get_rng_state()}
-
-    def load_state(self, state):
-        self.rng.bit_generator.state = state["rng"]
-        self.learner.load(state["learner"])
-        torch.set_rng_state(state["torch_rng"])
-
-    def progress(self) -> dict:
-        return {"eps": self._eps[0]}

@@ -17,13 +17,13 @@ from ..dag import DesignDAG
 from ..evaluator import EvalRequest
 from ..schedule import epsilon
 from ..weights import sample_weights
-from .base import Algorithm, Proposal, register_algorithm
-from .ghs import _encodings, _Learner
+from .base import Proposal, register_algorithm
+from .ghs import LearningAlgorithm, _encodings, _Learner
 from .rollouts import RolloutHooks, lockstep_rollouts
 
 
 @register_algorithm("moghs", "multi-objective GHS: one universal heuristic V(d, w) over sampled preferences")
-class MOGHS(Algorithm):
+class MOGHS(LearningAlgorithm):
     config_class = MOGHSConfig
 
     def __init__(self, config, objectives, space, encoder=None):
@@ -120,15 +120,6 @@ class MOGHS(Algorithm):
             self.learner.opt.step()
             losses.append(float(loss.detach()))
         return float(np.mean(losses))
-
-    def state(self):
-        return {"rng": self.rng.bit_generator.state, "learner": self.learner.state(),
-                "torch_rng": torch.get_rng_state()}
-
-    def load_state(self, state):
-        self.rng.bit_generator.state = state["rng"]
-        self.learner.load(state["learner"])
-        torch.set_rng_state(state["torch_rng"])
 
     def progress(self) -> dict:
         return {"eps": self._eps[0], "dag_states": len(self.dag.nodes), "pool": len(self.dag.pool)}
