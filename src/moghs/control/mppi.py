@@ -207,9 +207,9 @@ def plan_episode(world: World, reward_fn: RewardFn, config: PlannerConfig, horiz
                  progress: Callable[[int, int], None] | None = None) -> Episode:
     """Plan and execute one episode (spec §6.6): 1 + episode_len MPPI updates."""
     threads = default_threads(threads or config.threads)
-    main = MainSimulation(world, reward_fn, config.interval)
-    if world.dof == 0:
+    if world.dof == 0:  # nothing to plan: the episode is the passive simulation
         return replay_episode(world, reward_fn, np.zeros((config.episode_len, 0)), config.interval)
+    main = MainSimulation(world, reward_fn, config.interval)
     rewards, inputs = [], []
     with mj_rollout.Rollout(nthread=threads) as runner:
         mppi = MPPI(world, reward_fn, config, horizon, seed, runner, threads)

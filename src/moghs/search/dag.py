@@ -79,7 +79,7 @@ class DesignDAG:
         the child's first transition, so that a resumed run can rebuild the
         graph of any state that may later need features.
         """
-        p = self.node(parent, depth - 1)
+        self.node(parent, depth - 1)
         c = self.node(child, depth)
         new_edge = parent not in c.parents
         if not new_edge and depth >= c.min_depth:
@@ -92,7 +92,6 @@ class DesignDAG:
             c.parents[parent] = None
             if c.front is not None:
                 self.propagate(parent, c.front)
-        del p
 
     def evaluated(self, key: str, vector) -> None:
         """An evaluation of design ``key``: keep the component-wise max, propagate it."""

@@ -56,8 +56,6 @@ def as_points(points: Any, m: int | None = None, name: str = "points") -> np.nda
     return arr
 
 
-_as_matrix = as_points
-
 
 def dominates(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray) -> bool:
     """True when ``a >= b`` everywhere and ``a > b`` somewhere (maximisation)."""
@@ -131,7 +129,7 @@ def non_dominated(points: Any) -> np.ndarray:
     only the first occurrence is kept. ``points[non_dominated(points)]`` is the
     Pareto front as a set, in input order.
     """
-    p = _as_matrix(points)
+    p = as_points(points)
     n = len(p)
     if n <= 1:
         return np.arange(n, dtype=np.intp)
@@ -174,8 +172,8 @@ def merge_front(front: Any, new: Any) -> tuple[np.ndarray, np.ndarray]:
         m = new_arr.shape[1]
     elif f_arr.ndim == 2:
         m = f_arr.shape[1]
-    f = _as_matrix(f_arr, m)
-    n = _as_matrix(new_arr, m)
+    f = as_points(f_arr, m)
+    n = as_points(new_arr, m)
     if len(n) == 0:
         return f, n
     if len(f):
