@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from torch_geometric.nn import dense_diff_pool
 
 from moghs.grammar import load_grammar
 from moghs.heuristic import FeatureEncoder, GraphHeuristic, num_clusters, pad_batch
@@ -80,6 +81,22 @@ def test_forward_matches_literal_pyg_composition():
         torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4)
 
 
+def test_loss_free_pooling_equals_pyg_dense_diff_pool():
+    """Without losses the network pools by itself; X' and A' must be PyG's."""
+    from moghs.heuristic.network import _pool
+    gen = torch.Generator().manual_seed(4)
+    x = torch.randn(3, 7, 5, generator=gen)
+    adj = (torch.rand(3, 7, 7, generator=gen) > 0.5).float()
+    s = torch.randn(3, 7, 4, generator=gen)
+    mask = torch.rand(3, 7, generator=gen) > 0.3
+    for m in (mask, None):
+        ours = _pool(x, adj, s, m, with_losses=False)
+        ref = dense_diff_pool(x, adj, s, m)
+        torch.testing.assert_close(ours[0], ref[0])
+        torch.testing.assert_close(ours[1], ref[1])
+        assert ours[2] is None and ours[3] is None
+
+
 def test_self_loops_only_at_level1_and_pool1_gets_original_adjacency(monkeypatch):
     """Pool 1 must receive A without the hand-added self-loops (pitfall 1)."""
     import moghs.heuristic.network as network
@@ -93,7 +110,7 @@ def test_self_loops_only_at_level1_and_pool1_gets_original_adjacency(monkeypatch
     monkeypatch.setattr(network, "dense_diff_pool", spy)
     gen = torch.Generator().manual_seed(2)
     x, adj, mask = _batch(gen, [6, 9])
-    GraphHeuristic(41)(x, adj, mask)
+    GraphHeuristic(41)(x, adj, mask, return_losses=True)
     assert len(seen) == 2
     assert torch.equal(seen[0], adj)
     assert torch.all(torch.diagonal(seen[0], dim1=-2, dim2=-1) == 0)

@@ -63,11 +63,47 @@ def _row_normalised(adj: Tensor) -> Tensor:
     return adj / adj.sum(dim=-1, keepdim=True).clamp(min=1)
 
 
+def _two_linear(agg: Tensor, x: Tensor, w_rel: Tensor, w_root: Tensor, bias: Tensor | None) -> Tensor:
+    """``agg @ w_rel^T + x @ w_root^T + bias`` as two fused GEMMs (no separate add pass)."""
+    shape = x.shape[:-1]
+    x2, a2 = x.reshape(-1, x.size(-1)), agg.reshape(-1, agg.size(-1))
+    if bias is None:
+        out = torch.mm(x2, w_root.t())
+    else:
+        out = torch.addmm(bias, x2, w_root.t())
+    out = torch.addmm(out, a2, w_rel.t())
+    return out.reshape(*shape, w_rel.size(0))
+
+
+def _bias(conv: DenseSAGEConv) -> Tensor | None:
+    """The layer's total bias (PyG puts it on ``lin_root``; ``lin_rel`` has none)."""
+    b_rel, b_root = conv.lin_rel.bias, conv.lin_root.bias
+    if b_rel is None:
+        return b_root
+    return b_rel if b_root is None else b_rel + b_root
+
+
 def _sage(conv: DenseSAGEConv, x: Tensor, agg: Tensor, mask3: Tensor | None) -> Tensor:
-    out = conv.lin_rel(agg) + conv.lin_root(x)
+    out = _two_linear(agg, x, conv.lin_rel.weight, conv.lin_root.weight, _bias(conv))
     if mask3 is not None:
         out = out * mask3
     return out
+
+
+def _pool(x: Tensor, adj: Tensor, s: Tensor, mask: Tensor | None, with_losses: bool):
+    """``dense_diff_pool``; without losses the same X' and A' are computed directly.
+
+    The link and entropy losses are never trained on (spec search.md §2), and
+    computing them (S·Sᵀ, a norm, a log) costs about a tenth of a learning step.
+    """
+    if with_losses:
+        return dense_diff_pool(x, adj, s, mask)
+    s = torch.softmax(s, dim=-1)
+    if mask is not None:
+        m = mask.view(x.size(0), x.size(1), 1).to(x.dtype)
+        x, s = x * m, s * m
+    st = s.transpose(1, 2)
+    return torch.matmul(st, x), torch.matmul(torch.matmul(st, adj), s), None, None
 
 
 class Block(nn.Module):
@@ -128,8 +164,6 @@ class GraphHeuristic(nn.Module):
         self.gnn3_embed = Block(width, hidden, hidden, final_lin=False)
         self.lin1 = nn.Linear(width, hidden)
         self.lin2 = nn.Linear(hidden, num_outputs)
-        self.last_link_loss: Tensor | None = None
-        self.last_entropy_loss: Tensor | None = None
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
@@ -147,10 +181,9 @@ class GraphHeuristic(nn.Module):
         f = x.size(-1)
         w_rel, w_root = conv.lin_rel.weight, conv.lin_root.weight
         if cond is None:
-            pre = conv.lin_rel(agg) + conv.lin_root(x)
+            pre = _two_linear(agg, x, w_rel, w_root, _bias(conv))
         else:
-            pre = (F.linear(agg, w_rel[:, :f], conv.lin_rel.bias)
-                   + F.linear(x, w_root[:, :f], conv.lin_root.bias))
+            pre = _two_linear(agg, x, w_rel[:, :f], w_root[:, :f], _bias(conv))
         pre = gather(pre)
         if cond is not None:
             pre = pre + F.linear(cond, w_rel[:, f:] + w_root[:, f:]).unsqueeze(1)
@@ -210,21 +243,18 @@ class GraphHeuristic(nn.Module):
                                 adj_norm_g, None)
         h = self.gnn1_embed.tail(self._level1_first(self.gnn1_embed, x, agg, cond, gather),
                                  adj_norm_g, None)
-        h, a, l1, e1 = dense_diff_pool(h, adj_g, s, mask_g)
+        h, a, l1, e1 = _pool(h, adj_g, s, mask_g, return_losses)
         # level 2: no self-loops, no mask
         a_norm = _row_normalised(a)
         agg = torch.matmul(a_norm, h)
         s = self.gnn2_pool(h, a_norm, None, agg)
         h = self.gnn2_embed(h, a_norm, None, agg)
-        h, a, l2, e2 = dense_diff_pool(h, a, s)
+        h, a, l2, e2 = _pool(h, a, s, None, return_losses)
         h = self.gnn3_embed(h, _row_normalised(a))
         h = h.mean(dim=1)
         out = self.lin2(F.relu(self.lin1(h)))
-        link_loss, ent_loss = l1 + l2, e1 + e2
-        self.last_link_loss = link_loss.detach()
-        self.last_entropy_loss = ent_loss.detach()
         if return_losses:
-            return out, link_loss, ent_loss
+            return out, l1 + l2, e1 + e2
         return out
 
     def forward_reference(self, x: Tensor, adj: Tensor, mask: Tensor | None = None):
