@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 from .common import UserError, add_grammar_option, print_json
+from .progress import ProgressBar
 
 
 def register(sub) -> None:
@@ -108,52 +109,21 @@ def run_resume_cmd(args) -> int:
     return _drive(store, settings, args.quiet)
 
 
-class _ProgressBar:
-    def __init__(self, total: int, initial: int, quiet: bool):
-        from tqdm import tqdm
-        self.bar = tqdm(total=total, initial=initial, unit="ep", disable=quiet, dynamic_ncols=True,
-                        file=sys.stderr)
-        self.started = time.perf_counter()
-        self.first = initial
-        self.last_hv_at = -1
-        self.hv = 0.0
-
-    def __call__(self, p) -> None:
-        from moghs.experiments.metrics import hypervolume
-        if len(p.archive) and (p.episode - self.last_hv_at >= 10 or p.episode == p.total):
-            self.hv = hypervolume(p.archive.points())
-            self.last_hv_at = p.episode
-        minutes = (time.perf_counter() - self.started) / 60.0
-        rate = (p.episode - self.first) / minutes if minutes > 0 else 0.0
-        eps = p.algorithm.get("eps")
-        post = {"eps": f"{eps:.3f}" if eps is not None else "-", "evals/min": f"{rate:.1f}",
-                "front": len(p.archive), "HV": f"{self.hv:.3f}"}
-        self.bar.set_postfix(post, refresh=False)
-        self.bar.update(p.episode - self.bar.n)
-
-    def close(self):
-        self.bar.close()
-
-
 def _drive(store, settings, quiet: bool) -> int:
-    from moghs.search import SearchError, build, run_search
-    algo, evaluator = build(settings)
-    bar = _ProgressBar(settings.episodes, store.episodes_done(), quiet)
+    from moghs.experiments.runs import drive
+    from moghs.search import SearchError
+    bar = ProgressBar(settings.episodes, store.episodes_done(), quiet)
     interrupted = False
     try:
-        archive = run_search(algo, evaluator, store, checkpoint_every=settings.checkpoint_every,
-                             on_progress=bar)
+        archive = drive(store, settings, bar)
     except KeyboardInterrupt:
         interrupted = True
         archive = None
     except SearchError as exc:
-        bar.close()
-        evaluator.close()
         raise UserError(f"{store.path}: {exc}") from None
     finally:
         bar.close()
-        evaluator.close()
-    designs, pareto = store.export_csv(settings.tasks, algo.config.invalid_reward)
+    designs, pareto = store.path / "designs.csv", store.path / "pareto.csv"
     done = store.episodes_done()
     if interrupted:
         print(f"interrupted after {done} of {settings.episodes} episodes; continue with "

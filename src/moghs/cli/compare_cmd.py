@@ -1,0 +1,160 @@
+"""``moghs compare`` and ``moghs metrics``: the paper's comparison protocol and its table."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .common import UserError, add_grammar_option, print_json
+from .progress import ProgressBar
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "compare", help="run algorithms x seeds on a task combination and tabulate the metrics",
+        description="The paper's protocol in one command: every algorithm runs with every seed on "
+                    "the same budget (each an ordinary resumable run under OUT/runs/), then each "
+                    "run's Pareto front is scored (HV, GD, IGD, IGD+) against the Pareto front of "
+                    "the union of all runs, and table.md, table.csv, metrics.json and plots/ are "
+                    "written. Interrupt it at any time and continue with --resume OUT.")
+    p.add_argument("--combo", metavar="NAME",
+                   help="design-height, flat-design, flat-spin, flat-lowpower, wall-jump, "
+                        "flat-jump-spin, or tasks separated by commas (e.g. flat,gap)")
+    p.add_argument("--algos", default="moghs,dweights,random", metavar="A,B",
+                   help="algorithms (default moghs,dweights,random; dweights is skipped for "
+                        "three objectives)")
+    p.add_argument("--seeds", default="3", metavar="N|S,S",
+                   help="a count N (seeds 0..N-1, default 3) or a list of seeds")
+    p.add_argument("--episodes", type=int, default=2000, help="budget per run (default 2000)")
+    p.add_argument("--preset", default="paper", help="planner preset: paper (default) or quick")
+    p.add_argument("--workers", type=int, default=0,
+                   help="cores for each run's evaluations (default: all)")
+    p.add_argument("--out", metavar="DIR", help="experiment directory (default exp/COMBO)")
+    p.add_argument("--resume", metavar="DIR", help="continue the experiment in DIR")
+    p.add_argument("--set", dest="overrides", action="append", metavar="FIELD=VALUE",
+                   help="algorithm setting for every algorithm that has it, e.g. --set opt_iter=5")
+    p.add_argument("--planner-set", dest="planner_overrides", action="append", metavar="FIELD=VALUE",
+                   help="planner setting, e.g. --planner-set samples=32")
+    p.add_argument("--mock", action="store_true",
+                   help="the cheap deterministic mock evaluator (tests, speed checks)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_grammar_option(p)
+    p.set_defaults(func=run_compare_cmd)
+
+    m = sub.add_parser("metrics", help="recompute an experiment's metrics table from its runs",
+                       description="Read every run of an experiment directory, recompute the "
+                                   "reference front and each run's HV, GD, IGD and IGD+, rewrite "
+                                   "table.md, table.csv, metrics.json and the plots, and print "
+                                   "the table. Works on an unfinished experiment (marked "
+                                   "preliminary).")
+    m.add_argument("experiment", metavar="DIR")
+    m.add_argument("--json", action="store_true", help="print metrics.json instead of the table")
+    m.add_argument("--no-plots", action="store_true", help="skip the plots")
+    m.set_defaults(func=run_metrics_cmd)
+
+
+def _seeds(text: str) -> list[int]:
+    try:
+        parts = [int(t) for t in text.replace(" ", "").split(",") if t]
+    except ValueError:
+        raise UserError(f"--seeds: expected a count or seeds separated by commas, got {text!r}") from None
+    if len(parts) == 1 and "," not in text:
+        if parts[0] < 1:
+            raise UserError(f"--seeds: the count must be at least 1, got {parts[0]}")
+        return list(range(parts[0]))
+    if not parts or len(set(parts)) != len(parts):
+        raise UserError(f"--seeds: give distinct seeds, got {text!r}")
+    return parts
+
+
+def _experiment(args):
+    from moghs.config import ConfigError
+    from moghs.experiments.combos import UnknownComboError, resolve_combo
+    from moghs.experiments.compare import CompareSpec, Experiment, ExperimentError
+    from moghs.search import UnknownAlgorithmError
+    from moghs.tasks import UnknownTaskError
+    try:
+        if args.resume:
+            if args.combo or args.out:
+                raise UserError("--resume DIR continues an experiment as it was started; "
+                                "leave out --combo and --out")
+            return Experiment.open(args.resume), True
+        if not args.combo:
+            raise UserError("give --combo NAME (or --resume DIR)")
+        from moghs.config import parse_overrides
+        if args.mock:
+            name, tasks = args.combo, tuple(t for t in args.combo.split(",") if t)
+            name = name.replace(",", "-")
+        else:
+            name, tasks = resolve_combo(args.combo)
+        spec = CompareSpec(combo=name, tasks=list(tasks),
+                           algos=[a.strip() for a in args.algos.split(",") if a.strip()],
+                           seeds=_seeds(args.seeds), episodes=args.episodes, preset=args.preset,
+                           workers=args.workers, grammar=args.grammar or "terrestrial",
+                           planner_overrides=parse_overrides(args.planner_overrides),
+                           algo_overrides=parse_overrides(args.overrides),
+                           evaluator="mock" if args.mock else "tasks")
+        return Experiment.create(Path(args.out or Path("exp") / name), spec), False
+    except (ConfigError, UnknownComboError, UnknownAlgorithmError, UnknownTaskError,
+            ExperimentError) as exc:
+        raise UserError(str(exc)) from None
+
+
+def run_compare_cmd(args) -> int:
+    from moghs.experiments.compare import compute_metrics, table_markdown, write_results
+    from moghs.experiments.store import RunError
+    from moghs.search import SearchError
+    exp, resumed = _experiment(args)
+    spec = exp.spec
+    for algo, why in spec.skipped().items():
+        print(f"moghs: note: {algo} skipped: {why}", file=sys.stderr)
+    plan = spec.planned()
+    print(f"{exp.root}: {spec.combo} ({','.join(spec.tasks)}), {len(plan)} runs of "
+          f"{spec.episodes} episodes{' (resumed)' if resumed else ''}", file=sys.stderr)
+    bars = []
+
+    def on_start(k, n, algo, seed, done):
+        for b in bars:
+            b.close()
+        bars.clear()
+        if done >= spec.episodes:
+            print(f"[{k + 1}/{n}] {algo} seed {seed}: complete", file=sys.stderr)
+            return None
+        bar = ProgressBar(spec.episodes, done, args.quiet, desc=f"[{k + 1}/{n}] {algo} s{seed}")
+        bars.append(bar)
+        return bar
+
+    try:
+        exp.run(on_start)
+    except KeyboardInterrupt:
+        for b in bars:
+            b.close()
+        print(f"interrupted; continue with `moghs compare --resume {exp.root}`", file=sys.stderr)
+        return 130
+    except (RunError, SearchError) as exc:
+        raise UserError(str(exc)) from None
+    finally:
+        for b in bars:
+            b.close()
+    res = compute_metrics(exp)
+    paths = write_results(exp, res)
+    print(table_markdown(res))
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def run_metrics_cmd(args) -> int:
+    from moghs.experiments.compare import (Experiment, ExperimentError, compute_metrics,
+                                           table_markdown, write_results)
+    from moghs.experiments.store import RunError
+    try:
+        exp = Experiment.open(args.experiment)
+        res = compute_metrics(exp)
+    except (ExperimentError, RunError) as exc:
+        raise UserError(str(exc)) from None
+    write_results(exp, res, plots=not args.no_plots)
+    if args.json:
+        print_json(res)
+    else:
+        print(table_markdown(res))
+    return 0

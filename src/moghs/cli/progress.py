@@ -1,0 +1,35 @@
+"""The progress bar of search runs (``moghs search``, ``resume``, ``compare``)."""
+
+from __future__ import annotations
+
+import sys
+import time
+
+
+class ProgressBar:
+    """tqdm bar for a search run: episode, epsilon, evaluations per minute, front size, HV."""
+
+    def __init__(self, total: int, initial: int, quiet: bool, desc: str | None = None):
+        from tqdm import tqdm
+        self.bar = tqdm(total=total, initial=initial, unit="ep", desc=desc, disable=quiet, dynamic_ncols=True,
+                        file=sys.stderr)
+        self.started = time.perf_counter()
+        self.first = initial
+        self.last_hv_at = -1
+        self.hv = 0.0
+
+    def __call__(self, p) -> None:
+        from moghs.experiments.metrics import hypervolume
+        if len(p.archive) and (p.episode - self.last_hv_at >= 10 or p.episode == p.total):
+            self.hv = hypervolume(p.archive.points())
+            self.last_hv_at = p.episode
+        minutes = (time.perf_counter() - self.started) / 60.0
+        rate = (p.episode - self.first) / minutes if minutes > 0 else 0.0
+        eps = p.algorithm.get("eps")
+        post = {"eps": f"{eps:.3f}" if eps is not None else "-", "evals/min": f"{rate:.1f}",
+                "front": len(p.archive), "HV": f"{self.hv:.3f}"}
+        self.bar.set_postfix(post, refresh=False)
+        self.bar.update(p.episode - self.bar.n)
+
+    def close(self):
+        self.bar.close()

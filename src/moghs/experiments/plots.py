@@ -1,0 +1,235 @@
+"""Figures for comparing search algorithms: Pareto fronts and hypervolume curves.
+
+Every objective is maximised (spec search.md §4). Figures are built on
+:class:`matplotlib.figure.Figure` with an Agg canvas instead of ``pyplot``, so
+plotting from a worker or a test never changes the process-wide backend and
+keeps no global figure state. Each figure is written twice: PNG (120 dpi) for
+quick looks and SVG for the report.
+
+An algorithm keeps its colour and marker across figures when its label is one
+of the common names (``moghs``, ``dweights``, ``random``, ``ghs``, compared
+case-insensitively); other labels take the remaining default-cycle colours in
+the order they appear in one figure.
+"""
+
+from __future__ import annotations
+
+import itertools
+import textwrap
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from moghs.experiments.metrics import hypervolume
+from moghs.search.pareto import merge_front, non_dominated
+
+__all__ = ["plot_fronts", "plot_hypervolume", "hypervolume_curve"]
+
+DPI = 120
+_WRAP = 28  # characters per line of a legend entry or axis label
+
+# Fixed styles, so one algorithm looks the same in every figure of a report.
+_FIXED = {"moghs": ("C0", "o"), "dweights": ("C1", "s"), "ghs": ("C2", "^"), "random": ("C7", "x")}
+_FREE_COLOURS = ["C3", "C4", "C5", "C6", "C8", "C9"]
+_FREE_MARKERS = ["D", "v", "P", "*", "<", ">", "h"]
+
+
+def _styles(labels: Sequence[str]) -> dict[str, tuple[str, str]]:
+    """(colour, marker) per label: fixed for the common names, the free cycle for the rest."""
+    free = zip(itertools.cycle(_FREE_COLOURS), itertools.cycle(_FREE_MARKERS))
+    return {lab: _FIXED.get(lab.strip().lower()) or next(free) for lab in labels}
+
+
+def _wrap(text: str) -> str:
+    return textwrap.fill(str(text), _WRAP, break_long_words=True) if text else ""
+
+
+def _points(arr: object, m: int, name: str) -> np.ndarray:
+    """``arr`` as float [n, m]; empty is fine (an algorithm without a valid design), a flat vector is not."""
+    a = np.asarray(arr, dtype=np.float64)
+    if a.size == 0:
+        return np.empty((0, m))
+    if a.ndim != 2 or a.shape[1] != m:
+        raise ValueError(f"{name}: expected points of shape [n, {m}] (one column per objective), "
+                         f"got shape {a.shape}")
+    return a
+
+
+def _save(fig: Figure, out_stem: str | Path) -> list[Path]:
+    stem = Path(out_stem)
+    if stem.suffix.lower() in (".png", ".svg"):  # tolerate a stem given as a file name
+        stem = stem.with_suffix("")
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    paths = [Path(f"{stem}.png"), Path(f"{stem}.svg")]
+    FigureCanvasAgg(fig)
+    # A fixed hash salt and no date keep the SVG byte-identical between reruns.
+    with matplotlib.rc_context({"svg.hashsalt": "moghs"}):
+        fig.savefig(paths[0], dpi=DPI)
+        fig.savefig(paths[1], metadata={"Date": None})
+    return paths
+
+
+def _staircase(ax, ref2: np.ndarray) -> None:
+    """The attainment boundary of ``ref2`` [r, 2], drawn out to the current axis limits.
+
+    For maximisation the region the front dominates is ``{z : some r >= z}``;
+    its upper-right boundary runs left-to-right through the non-dominated
+    points sorted by x, dropping to the next point's y at each x.
+    """
+    if len(ref2) == 0:
+        return
+    nd = ref2[non_dominated(ref2)]
+    nd = nd[np.argsort(nd[:, 0], kind="stable")]
+    xlim, ylim = ax.get_xlim(), ax.get_ylim()
+    xs = np.concatenate([[xlim[0]], np.repeat(nd[:, 0], 2)])
+    ys = np.concatenate([np.repeat(nd[:, 1], 2), [ylim[0]]])
+    ax.plot(xs, ys, color="k", lw=1.0, alpha=0.7, zorder=1)
+    ax.set_xlim(xlim)
+    ax.set_ylim(ylim)
+
+
+def _scatter(ax, fronts, reference, styles, dims, objectives) -> None:
+    for label, pts in fronts.items():
+        colour, marker = styles[label]
+        text = f"{label} ({len(pts)})" if len(pts) else f"{label} (no valid design)"
+        ax.scatter(*pts[:, dims].T, color=colour, marker=marker, s=22, alpha=0.8,
+                   label=_wrap(text), zorder=3)
+    ax.scatter(*reference[:, dims].T, facecolors="none", edgecolors="k", s=70, lw=1.0,
+               label=_wrap(f"reference front ({len(reference)})"), zorder=2)
+    size = "small" if len(dims) == 3 else None
+    ax.set_xlabel(_wrap(objectives[dims[0]]), fontsize=size)
+    ax.set_ylabel(_wrap(objectives[dims[1]]), fontsize=size)
+    if len(dims) == 3:
+        ax.set_zlabel(_wrap(objectives[dims[2]]), fontsize=size)
+    else:
+        _staircase(ax, reference[:, dims])
+        ax.grid(alpha=0.3)
+
+
+def plot_fronts(fronts: dict[str, np.ndarray], reference: np.ndarray, objectives: Sequence[str],
+                out_stem: str | Path, title: str = "") -> list[Path]:
+    """Scatter each algorithm's front against the reference front; returns [png, svg].
+
+    With m = 2 one panel; m = 3 a 3-D view plus the three pairwise
+    projections; m >= 4 the pairwise projections only. In every 2-D panel the
+    black staircase is the boundary of what the reference front attains in
+    that projection (the projection of the dominated region is the region the
+    projected points dominate, so the staircase is exact there too). Legend
+    entries carry each front's size, so an empty front still shows up.
+    """
+    objectives = [str(o) for o in objectives]
+    m = len(objectives)
+    if m < 2:
+        raise ValueError(f"objectives: need at least 2 objective names, got {m}")
+    ref = _points(reference, m, "reference")
+    pts = {str(k): _points(v, m, f"fronts[{k!r}]") for k, v in fronts.items()}
+    styles = _styles(list(pts))
+    pairs = list(itertools.combinations(range(m), 2))
+
+    if m == 2:
+        fig = Figure(figsize=(7.5, 5.0), layout="constrained")
+        axes = [fig.add_subplot(1, 1, 1)]
+    elif m == 3:
+        fig = Figure(figsize=(11.0, 9.0), layout="constrained")
+        ax3 = fig.add_subplot(2, 2, 1, projection="3d")
+        ax3.set_box_aspect(None, zoom=0.8)  # room for the axis labels inside the grid cell
+        _scatter(ax3, pts, ref, styles, (0, 1, 2), objectives)
+        axes = [fig.add_subplot(2, 2, i) for i in (2, 3, 4)]
+    else:
+        ncols = 3
+        nrows = -(-len(pairs) // ncols)
+        fig = Figure(figsize=(4.0 * ncols + 2.5, 3.6 * nrows), layout="constrained")
+        axes = [fig.add_subplot(nrows, ncols, i + 1) for i in range(len(pairs))]
+    for ax, dims in zip(axes, pairs):
+        _scatter(ax, pts, ref, styles, dims, objectives)
+
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside right upper", fontsize="small")
+    fig.suptitle(textwrap.fill(title or "Pareto fronts", 80))
+    return _save(fig, out_stem)
+
+
+def plot_hypervolume(curves: dict[str, Sequence[np.ndarray]], out_stem: str | Path,
+                     title: str = "", ylabel: str = "hypervolume") -> list[Path]:
+    """Hypervolume against episode per algorithm: the mean over seeds and a min–max band.
+
+    The band is min..max over seeds rather than mean ± std: with the 3–5
+    seeds of a comparison the std is a poor estimate, while the range shows
+    exactly what the runs did (and collapses onto the line for one seed).
+    Seeds of unequal length (a run still going, a crashed seed): mean and
+    band cover only the episodes every seed reached, so no value is invented;
+    the longer seeds' later episodes are drawn as thin lines of the same
+    colour. Carrying the last value forward instead would bend the mean
+    towards a stalled curve and look like stagnation.
+    """
+    data: dict[str, list[np.ndarray]] = {}
+    for label, seeds in curves.items():
+        arrs = [np.asarray(s, dtype=np.float64) for s in seeds]
+        for i, a in enumerate(arrs):
+            if a.ndim != 1:
+                raise ValueError(f"curves[{label!r}][{i}]: expected a 1-D array (hypervolume "
+                                 f"per episode) per seed, got shape {a.shape}")
+        data[str(label)] = [a for a in arrs if len(a)]
+    styles = _styles(list(data))
+
+    fig = Figure(figsize=(8.0, 5.0), layout="constrained")
+    ax = fig.add_subplot(1, 1, 1)
+    for label, arrs in data.items():
+        colour = styles[label][0]
+        if not arrs:
+            ax.plot([], [], color=colour, label=_wrap(f"{label} (no data)"))
+            continue
+        common = min(len(a) for a in arrs)
+        stack = np.stack([a[:common] for a in arrs])
+        x = np.arange(1, common + 1)
+        ax.plot(x, stack.mean(axis=0), color=colour, lw=1.8,
+                label=_wrap(f"{label} ({len(arrs)} seed{'s' if len(arrs) > 1 else ''})"))
+        if len(arrs) > 1:
+            ax.fill_between(x, stack.min(axis=0), stack.max(axis=0), color=colour, alpha=0.2, lw=0)
+        for a in arrs:
+            if len(a) > common:  # start at the last common episode so the line joins up
+                ax.plot(np.arange(common, len(a) + 1), a[common - 1:], color=colour, lw=0.8, alpha=0.6)
+    ax.set_xlabel("episode")
+    ax.set_ylabel(_wrap(ylabel))
+    ax.grid(alpha=0.3)
+    fig.legend(loc="outside right upper", fontsize="small",
+               title="line: mean\nband: min–max\nover common episodes", title_fontsize="x-small")
+    fig.suptitle(textwrap.fill(title or "Hypervolume", 80))
+    return _save(fig, out_stem)
+
+
+def hypervolume_curve(points: np.ndarray, ref: np.ndarray | None = None, every: int = 1) -> np.ndarray:
+    """``curve[k-1]`` = HV of the front of ``points[:k]`` [n, m] (maximisation), k = 1..n.
+
+    The hypervolume is recomputed only when a point enters the running front,
+    since a dominated or repeated point cannot change it. With ``every > 1``
+    it is evaluated only after episodes ``every, 2·every, …`` and the last
+    one, and each entry holds the value of the latest evaluation at or before
+    it (0 before the first): a lower bound that is exact at those episodes,
+    so the curve stays non-decreasing and always ends at the full front's HV.
+    ``ref`` is the metrics module's reference point (default: the origin).
+    """
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] < 1:
+        raise ValueError(f"points: expected an array [n, m] in evaluation order, got shape {p.shape}")
+    if not np.isfinite(p).all():
+        raise ValueError("points must be finite")
+    if isinstance(every, bool) or int(every) != every or every < 1:
+        raise ValueError(f"every must be a positive integer, got {every!r}")
+    every = int(every)
+    n, m = p.shape
+    # metrics.hypervolume checks ref only for a non-empty set: probe it once here.
+    hypervolume(np.zeros((1, m)), ref)
+    curve = np.zeros(n)
+    front, hv, stale = np.empty((0, m)), 0.0, False
+    for k in range(n):
+        front, added = merge_front(front, p[k:k + 1])
+        stale = stale or len(added) > 0
+        if stale and ((k + 1) % every == 0 or k == n - 1):
+            hv, stale = hypervolume(front, ref), False
+        curve[k] = hv
+    return curve

@@ -1,0 +1,125 @@
+"""Running a search into a run directory, and reading a finished run back.
+
+``moghs search``, ``moghs resume`` and ``moghs compare`` all go through
+:func:`drive`, so a run started by one can be continued by another.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from moghs.search import ParetoArchive, SearchSettings, build, run_search
+
+from .store import RunError, RunStore
+
+# The settings that make two runs the same experiment; the rest (workers, torch
+# threads, checkpoint spacing) only decide how fast it runs.
+IDENTITY_FIELDS = ("algo", "tasks", "episodes", "seed", "grammar", "preset", "planner_overrides",
+                   "evaluator")
+EXECUTION_OVERRIDES = ("torch_threads",)
+
+
+def identity(settings: SearchSettings | dict) -> dict:
+    data = settings.to_json() if isinstance(settings, SearchSettings) else dict(settings)
+    ident = {k: data.get(k) for k in IDENTITY_FIELDS}
+    ident["tasks"] = list(ident["tasks"] or [])
+    ident["algo_overrides"] = {k: v for k, v in (data.get("algo_overrides") or {}).items()
+                               if k not in EXECUTION_OVERRIDES}
+    return ident
+
+
+def open_or_create(path: str | Path, settings: SearchSettings) -> RunStore:
+    """The run at ``path``: created with ``settings``, or reopened if it is the same experiment."""
+    path = Path(path)
+    try:
+        store = RunStore.open(path)
+    except RunError:
+        if (path / "run.sqlite").exists():
+            raise
+        return RunStore.create(path, settings.to_json())
+    if identity(store.settings) != identity(settings):
+        mine, theirs = identity(settings), identity(store.settings)
+        diff = ", ".join(f"{k}: {theirs[k]!r} there, {mine[k]!r} asked" for k in mine
+                         if mine[k] != theirs[k])
+        store.close()
+        raise RunError(f"{path} holds a different run ({diff})")
+    return store
+
+
+def drive(store: RunStore, settings: SearchSettings,
+          on_progress: Callable | None = None) -> ParetoArchive:
+    """Run or continue the search to its budget, then export designs.csv and pareto.csv.
+
+    A KeyboardInterrupt propagates after the exports, so what was done is on disk.
+    """
+    algo, evaluator = build(settings)
+    try:
+        return run_search(algo, evaluator, store, checkpoint_every=settings.checkpoint_every,
+                          on_progress=on_progress)
+    finally:
+        evaluator.close()
+        store.export_csv(settings.tasks, algo.config.invalid_reward)
+
+
+@dataclasses.dataclass
+class RunSummary:
+    """What the metrics need of one run, read from its database."""
+    path: Path
+    settings: dict
+    episodes_done: int
+    front: np.ndarray  # [n, m] the run's Pareto front (archive vectors)
+    vectors: np.ndarray  # [episodes_done, m] reward vector of each episode, invalid = sentinel
+    keys: list[str]
+    compute_s: float  # design + evaluation + learning seconds over all episodes
+
+    @property
+    def complete(self) -> bool:
+        return self.episodes_done >= self.settings["episodes"]
+
+
+def invalid_reward(settings: dict) -> float:
+    return SearchSettings.from_json(settings).algorithm_config().invalid_reward
+
+
+def read_run(path: str | Path) -> RunSummary:
+    store = RunStore.open(path)
+    try:
+        settings = store.settings
+        m = len(settings["tasks"])
+        sentinel = invalid_reward(settings)
+        evals = store.evaluations()
+        vectors = (np.array([ev.outcome.vector(sentinel) for ev in evals], dtype=float)
+                   if evals else np.zeros((0, m)))
+        members = store.pareto_members()
+        front = np.array([v for _, _, v in members], dtype=float) if members else np.zeros((0, m))
+        if len(front):  # the front as a set: designs with equal vectors count once
+            _, first = np.unique(front, axis=0, return_index=True)
+            front = front[np.sort(first)]
+        infos = store.episode_infos()
+        compute = float(sum(sum(t.get(k, 0.0) for k in ("design", "evaluate", "learn"))
+                            for _, _, t in infos))
+        return RunSummary(Path(path), settings, store.episodes_done(), front, vectors,
+                          [ev.key for ev in evals], compute)
+    finally:
+        store.close()
+
+
+def front_after_each(summary: RunSummary, every: int = 10):
+    """``(episodes, fronts)``: the run's Pareto front after every ``every``-th episode (and the last).
+
+    Replays the archive (re-evaluated designs keep their component-wise best
+    vector), so the last front equals the stored one.
+    """
+    archive = ParetoArchive(summary.vectors.shape[1])
+    episodes, fronts = [], []
+    n = len(summary.vectors)
+    for i, (key, v) in enumerate(zip(summary.keys, summary.vectors)):
+        archive.insert(key, [], v)
+        if (i + 1) % every == 0 or i + 1 == n:
+            episodes.append(i + 1)
+            fronts.append(archive.points(unique=True) if len(archive) else np.zeros((0, len(v))))
+    return episodes, fronts
