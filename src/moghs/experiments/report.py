@@ -1,0 +1,335 @@
+"""A static HTML report of a run or an experiment: table, plots, one card per Pareto design.
+
+The page is meant to be opened straight from the file system, mailed as a zip
+or put on any static host, so it loads nothing from a server or the network:
+styles are inline, images and files sit beside ``index.html`` and are linked
+by relative paths.
+
+Motion videos replay planner inputs. Runs store rewards, not inputs, so the
+report plans each design's motion again with the seed and planner preset the
+run used for that evaluation; the planner is deterministic, so this is the
+motion that earned the stored reward (each card shows both numbers, and a
+difference is flagged).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import html
+import json
+import math
+import shutil
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from . import metrics as M
+from .runs import RunSummary, front_after_each, read_run
+from .store import RunError, RunStore
+
+VIDEO_EVERY = 16  # physics steps per video frame: 240 Hz / 16 = 15 frames per second of motion
+VIDEO_FPS = 15
+STILL_SIZE = (480, 360)
+VIDEO_SIZE = (320, 240)
+
+
+class ReportError(ValueError):
+    pass
+
+
+@dataclasses.dataclass
+class Card:
+    key: str
+    rules: list[int]
+    rewards: list[float]
+    seeds: list[int]  # the planner seed of each objective's first evaluation
+    found_by: list[str]
+    settings: dict  # the settings of the run the seeds come from
+    files: dict = dataclasses.field(default_factory=dict)  # name -> relative path
+    replayed: dict = dataclasses.field(default_factory=dict)  # task -> reward of the re-planned motion
+    notes: list[str] = dataclasses.field(default_factory=list)
+
+
+def _first_seeds(path: Path) -> dict[str, list[int]]:
+    store = RunStore.open(path)
+    try:
+        out: dict[str, list[int]] = {}
+        for ev in store.evaluations():
+            out.setdefault(ev.key, list(ev.seeds))
+        return out
+    finally:
+        store.close()
+
+
+def _cards_from_runs(runs: list[tuple[str, RunSummary]], front: np.ndarray) -> list[Card]:
+    """Designs on ``front``, one card per design key, with who found them."""
+    cards: dict[str, Card] = {}
+    on_front = {tuple(np.round(p, 12)) for p in front}
+    for label, s in runs:
+        store = RunStore.open(s.path)
+        try:
+            members = store.pareto_members()
+        finally:
+            store.close()
+        seeds = _first_seeds(s.path)
+        for key, rules, vec in members:
+            if tuple(np.round(np.asarray(vec, dtype=float), 12)) not in on_front:
+                continue
+            if key in cards:
+                cards[key].found_by.append(label)
+                cards[key].rewards = list(np.maximum(cards[key].rewards, vec))
+                continue
+            cards[key] = Card(key, list(rules), list(vec), seeds.get(key, []), [label], s.settings)
+    return sorted(cards.values(), key=lambda c: [-v for v in c.rewards])
+
+
+def _spread(cards: list[Card], n: int) -> list[Card]:
+    """At most n cards, spread evenly along the (sorted) front, keeping both ends."""
+    if len(cards) <= n:
+        return cards
+    idx = np.unique(np.round(np.linspace(0, len(cards) - 1, n)).astype(int))
+    return [cards[i] for i in idx]
+
+
+def _render_card(card: Card, out: Path, videos: bool, threads: int,
+                 log: Callable[[str], None]) -> None:
+    from moghs.control.config import planner_preset
+    from moghs.control.trajectory import replay_states
+    from moghs.grammar import load_grammar
+    from moghs.robot import build_normalized_robot, export_mjcf, presimulate
+    from moghs.sim.render import RenderError, render_frames, render_still, write_video
+    from moghs.sim.world import build_world
+    from moghs.tasks import TASKS, get_task
+
+    d = out / "designs" / card.key
+    d.mkdir(parents=True, exist_ok=True)
+    settings = card.settings
+    robot = build_normalized_robot(load_grammar(settings.get("grammar", "terrestrial")).derive(card.rules))
+    pre = presimulate(robot)
+    export_mjcf(robot, d / "robot.xml", spawn=pre.spawn)
+    card.files["mjcf"] = f"designs/{card.key}/robot.xml"
+    # Mock objectives (tests) are not registered tasks: they get a still, no motion.
+    tasks = [get_task(t) if t in TASKS else None for t in settings["tasks"]]
+    mpc = [(i, t) for i, t in enumerate(tasks) if t is not None and t.kind == "mpc"]
+    try:
+        world = mpc[0][1].build_world(robot, pre) if mpc else build_world(robot, "flat", presim=pre)
+        render_still(world, d / "design.png", *STILL_SIZE)
+        card.files["still"] = f"designs/{card.key}/design.png"
+    except RenderError as exc:
+        card.notes.append(f"no render: {exc}")
+        return
+    if not videos:
+        return
+    planner = planner_preset(settings.get("preset", "paper"), settings.get("planner_overrides") or {})
+    for i, task in mpc:
+        if i >= len(card.seeds):
+            continue
+        log(f"  {card.key}: planning {task.name} (seed {card.seeds[i]})")
+        result = task.evaluate(robot, pre, card.seeds[i], planner, threads)
+        if result.inputs is None or len(result.inputs) == 0:
+            card.notes.append(f"{task.name}: no motion ({result.reason or 'nothing planned'})")
+            continue
+        card.replayed[task.name] = result.reward
+        world = task.build_world(robot, pre)
+        states = replay_states(world, result.inputs, planner.interval, every=1)
+        frames = render_frames(world, states, every=VIDEO_EVERY, width=VIDEO_SIZE[0],
+                               height=VIDEO_SIZE[1])
+        write_video(frames, d / f"{task.name}.gif", fps=VIDEO_FPS)
+        card.files[f"video:{task.name}"] = f"designs/{card.key}/{task.name}.gif"
+        stored = card.rewards[i]
+        if result.reward is None or not math.isclose(result.reward, stored, rel_tol=1e-6, abs_tol=1e-9):
+            card.notes.append(f"{task.name}: the re-planned motion scores "
+                              f"{'invalid' if result.reward is None else f'{result.reward:.4f}'}, "
+                              f"the run recorded {stored:.4f} (a different machine or library "
+                              "version?)")
+
+
+# -- sources -----------------------------------------------------------------
+@dataclasses.dataclass
+class Source:
+    kind: str  # "experiment" or "run"
+    title: str
+    objectives: list[str]
+    runs: list[tuple[str, RunSummary]]  # label -> summary
+    metrics: dict | None  # compare.compute_metrics output (experiments)
+    reference: np.ndarray
+
+
+def _load(path: Path) -> Source:
+    from .compare import Experiment, ExperimentError, compute_metrics
+    if (path / "compare.json").is_file():
+        try:
+            exp = Experiment.open(path)
+            res = compute_metrics(exp)
+        except ExperimentError as exc:
+            raise ReportError(str(exc)) from None
+        runs = [(f"{a} s{s}", summ) for a, s, summ in exp.summaries()]
+        return Source("experiment", f"{res['combo']}: {', '.join(res['objectives'])}",
+                      list(res["objectives"]), runs, res, np.array(res["reference_front"], dtype=float))
+    try:
+        s = read_run(path)
+    except RunError as exc:
+        raise ReportError(f"{path} is neither a run nor an experiment directory ({exc})") from None
+    label = f"{s.settings['algo']} s{s.settings['seed']}"
+    return Source("run", f"{label}: {', '.join(s.settings['tasks'])}", list(s.settings["tasks"]),
+                  [(label, s)], None, s.front)
+
+
+# -- plots -------------------------------------------------------------------
+def _plots(src: Source, out: Path) -> dict[str, str]:
+    from .plots import plot_fronts, plot_hypervolume
+    d = out / "plots"
+    d.mkdir(parents=True, exist_ok=True)
+    per_algo: dict[str, list[np.ndarray]] = {}
+    curves: dict[str, list[np.ndarray]] = {}
+    for label, s in src.runs:
+        algo = s.settings["algo"]
+        per_algo.setdefault(algo, []).append(s.front)
+        _, fronts = front_after_each(s, every=1)
+        curves.setdefault(algo, []).append(np.array([M.hypervolume(f) if len(f) else 0.0
+                                                     for f in fronts]))
+    fronts = {a: M.reference_front(fs) for a, fs in per_algo.items()}
+    plot_fronts(fronts, src.reference, src.objectives, d / "front", title=src.title)
+    plot_hypervolume(curves, d / "hypervolume", title=src.title,
+                     ylabel="hypervolume (reference point: origin)")
+    return {"front": "plots/front.png", "front_svg": "plots/front.svg",
+            "hv": "plots/hypervolume.png", "hv_svg": "plots/hypervolume.svg"}
+
+
+# -- HTML --------------------------------------------------------------------
+_CSS = """
+body{font-family:system-ui,-apple-system,"Segoe UI",sans-serif;margin:2rem auto;max-width:72rem;
+padding:0 1rem;color:#222;line-height:1.45}
+h1{font-size:1.6rem;margin-bottom:.2rem} h2{margin-top:2rem;border-bottom:1px solid #ddd}
+.sub{color:#666;margin-top:0} table{border-collapse:collapse;margin:.6rem 0}
+th,td{border:1px solid #ccc;padding:.3rem .6rem;text-align:right} th{background:#f4f4f4}
+td:first-child,th:first-child{text-align:left} .best{font-weight:bold;background:#eef7ee}
+.plots{display:flex;flex-wrap:wrap;gap:1rem} .plots figure{margin:0;flex:1 1 30rem}
+.plots img{width:100%;border:1px solid #eee}
+.cards{display:grid;grid-template-columns:repeat(auto-fill,minmax(20rem,1fr));gap:1rem}
+.card{border:1px solid #ccc;border-radius:6px;padding:.8rem;background:#fafafa}
+.card img{width:100%;background:#fff;border:1px solid #eee}
+.card code{display:block;font-size:.8rem;word-break:break-word;background:#fff;padding:.3rem}
+.card table{width:100%;font-size:.9rem} .note{color:#a40;font-size:.85rem}
+.rule{color:#555;font-size:.9rem}
+"""
+
+
+def _e(x) -> str:
+    return html.escape(str(x))
+
+
+def _num(v: float) -> str:
+    if v is None or not math.isfinite(v):
+        return "∞" if v is not None and v > 0 else "–"
+    return f"{v:.4g}"
+
+
+def _metrics_html(src: Source) -> str:
+    if src.metrics is not None:
+        res = src.metrics
+        cols = [("hv", "HV ↑"), ("gd", "GD ↓"), ("igd", "IGD ↓"), ("igd_plus", "IGD+ ↓")]
+        rows = []
+        for algo, s in res["summary"].items():
+            cells = "".join(
+                f'<td class="{"best" if res["best"][c] == algo and len(res["summary"]) > 1 else ""}">'
+                f'{_num(s[c]["mean"])} ± {_num(s[c]["std"])}</td>' for c, _ in cols)
+            rows.append(f"<tr><td>{_e(algo)}</td><td>{s['runs']}</td>{cells}"
+                        f"<td>{s['compute_s']['mean'] / 60:.1f} min</td></tr>")
+        for algo, why in res["skipped"].items():
+            rows.append(f"<tr><td>{_e(algo)}</td><td>0</td><td colspan='5'>skipped: {_e(why)}</td></tr>")
+        head = "".join(f"<th>{_e(lab)}</th>" for _, lab in cols)
+        prelim = ""
+        if res["incomplete"] or res["missing"]:
+            prelim = (f"<p class='note'>Preliminary: incomplete runs {_e(', '.join(res['incomplete']) or '–')}; "
+                      f"not started {_e(', '.join(res['missing']) or '–')}.</p>")
+        per_run = "".join(
+            f"<tr><td>{_e(r['run'])}</td><td>{r['episodes_done']}</td><td>{r['front_size']}</td>"
+            f"<td>{_num(r['hv'])}</td><td>{_num(r['gd'])}</td><td>{_num(r['igd'])}</td>"
+            f"<td>{_num(r['igd_plus'])}</td></tr>" for r in res["runs"])
+        return (f"{prelim}<table id='metrics'><tr><th>algorithm</th><th>runs</th>{head}"
+                f"<th>compute / run</th></tr>{''.join(rows)}</table>"
+                f"<details><summary>Per run</summary><table><tr><th>run</th><th>episodes</th>"
+                f"<th>front</th><th>HV</th><th>GD</th><th>IGD</th><th>IGD+</th></tr>{per_run}"
+                f"</table></details>"
+                f"<p class='rule'>{_e(res['reference_rule'])}</p>")
+    (label, s), = src.runs
+    best = s.front.max(axis=0) if len(s.front) else [float("nan")] * len(src.objectives)
+    cells = "".join(f"<td>{_num(b)}</td>" for b in best)
+    head = "".join(f"<th>best {_e(o)}</th>" for o in src.objectives)
+    state = "complete" if s.complete else "in progress or interrupted"
+    from .compare import REFERENCE_RULE
+    return (f"<table id='metrics'><tr><th>run</th><th>episodes</th><th>front</th><th>HV ↑</th>{head}"
+            f"<th>compute</th></tr><tr><td>{_e(label)}</td>"
+            f"<td>{s.episodes_done} / {s.settings['episodes']} ({state})</td><td>{len(s.front)}</td>"
+            f"<td>{_num(M.hypervolume(s.front) if len(s.front) else 0.0)}</td>{cells}"
+            f"<td>{s.compute_s / 60:.1f} min</td></tr></table>"
+            f"<p class='rule'>{_e(REFERENCE_RULE.split(' GD, IGD')[0])}</p>")
+
+
+def _card_html(card: Card, objectives: list[str]) -> str:
+    img = (f"<img src='{_e(card.files['still'])}' alt='render of design {_e(card.key)}'>"
+           if "still" in card.files else "")
+    rows = []
+    for i, o in enumerate(objectives):
+        extra = ""
+        if o in card.replayed:
+            r = card.replayed[o]
+            extra = f" <small>(replayed: {_num(r) if r is not None else 'invalid'})</small>"
+        rows.append(f"<tr><td>{_e(o)}</td><td>{_num(card.rewards[i])}{extra}</td></tr>")
+    links = []
+    if "mjcf" in card.files:
+        links.append(f"<a href='{_e(card.files['mjcf'])}'>MJCF</a>")
+    for name, rel in card.files.items():
+        if name.startswith("video:"):
+            links.append(f"<a href='{_e(rel)}'>motion on {_e(name[6:])}</a>")
+    notes = "".join(f"<p class='note'>{_e(n)}</p>" for n in card.notes)
+    return (f"<div class='card' id='d-{_e(card.key)}'>{img}<h3>{_e(card.key)}</h3>"
+            f"<code>{_e(', '.join(map(str, card.rules)))}</code>"
+            f"<table>{''.join(rows)}</table><p>found by {_e(', '.join(card.found_by))}</p>"
+            f"<p>{' · '.join(links)}</p>{notes}</div>")
+
+
+def write_report(source: str | Path, out: str | Path, videos: bool = True, max_cards: int = 12,
+                 threads: int = 0, log: Callable[[str], None] = lambda s: None) -> Path:
+    """Write ``out/index.html`` (and its files) for a run or experiment directory."""
+    source, out = Path(source), Path(out)
+    if out.exists() and not (out / "index.html").exists() and any(out.iterdir()):
+        raise ReportError(f"{out} exists and is not a report directory; choose another -o")
+    src = _load(source)
+    if out.exists():  # an earlier report of the same kind: replace its files
+        for sub in ("designs", "plots"):
+            shutil.rmtree(out / sub, ignore_errors=True)
+    out.mkdir(parents=True, exist_ok=True)
+    log("plots")
+    plots = _plots(src, out)
+    cards = _spread(_cards_from_runs(src.runs, src.reference), max_cards)
+    for k, card in enumerate(cards):
+        log(f"design {k + 1}/{len(cards)}: {card.key}")
+        _render_card(card, out, videos, threads, log)
+    settings = src.runs[0][1].settings
+    subtitle = (f"{_e(src.kind)} <code>{_e(source)}</code> · grammar {_e(settings.get('grammar'))} · "
+                f"planner preset {_e(settings.get('preset'))} · {len(src.runs)} run(s)")
+    shown = "" if len(cards) == len(src.reference) else f" ({len(cards)} of {len(src.reference)} shown)"
+    page = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>moghs report: {_e(src.title)}</title>
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<link rel="icon" href="data:,">
+<style>{_CSS}</style></head><body>
+<h1>{_e(src.title)}</h1><p class="sub">{subtitle}</p>
+<h2>Metrics</h2>{_metrics_html(src)}
+<h2>Pareto fronts</h2><div class="plots">
+<figure><a href="{plots['front_svg']}"><img id="front-plot" src="{plots['front']}" alt="Pareto fronts"></a>
+<figcaption>Pareto front per algorithm (union over seeds) and the reference front ({len(src.reference)} designs).</figcaption></figure>
+<figure><a href="{plots['hv_svg']}"><img id="hv-plot" src="{plots['hv']}" alt="hypervolume against episodes"></a>
+<figcaption>Hypervolume (reference point: origin) after each episode: mean and min–max over seeds.</figcaption></figure></div>
+<h2>Pareto designs{shown}</h2><div class="cards">{''.join(_card_html(c, src.objectives) for c in cards)}</div>
+<p class="rule">Generated by moghs. Motions are re-planned with each design's recorded seed and the run's planner preset, then replayed.</p>
+</body></html>
+"""
+    (out / "index.html").write_text(page)
+    (out / "report.json").write_text(json.dumps(
+        {"source": str(source), "kind": src.kind, "objectives": src.objectives,
+         "cards": [dataclasses.asdict(c) | {"settings": None} for c in cards]}, indent=1) + "\n")
+    return out / "index.html"
