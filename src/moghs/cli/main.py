@@ -9,7 +9,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import compare_cmd, design_cmd, evaluate_cmd, grammar_cmd, report_cmd, search_cmd
+from . import (compare_cmd, design_cmd, evaluate_cmd, grammar_cmd, render_cmd, report_cmd,
+               search_cmd)
 from .common import EXIT_USAGE, UserError
 
 
@@ -24,7 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     design_cmd.register(sub)
     evaluate_cmd.register(sub)
     search_cmd.register(sub)
-    from . import render_cmd; render_cmd.register(sub)  # noqa: E702
+    render_cmd.register(sub)
     compare_cmd.register(sub)
     report_cmd.register(sub)
     return parser

@@ -110,6 +110,7 @@ class MainSimulation:
                                           initial_warmstart=warm)
         self.steps += self.interval
         states = states[0]
+        self.last_states = states  # [interval, nstate] after each physics step (for replays)
         self.state = states[-1].copy()
         post_sens = None
         if self.reward_fn.needs_sensors:
