@@ -144,7 +144,7 @@ def run_compare_cmd(args) -> int:
 
 
 def run_metrics_cmd(args) -> int:
-    from moghs.experiments.compare import (Experiment, ExperimentError, compute_metrics,
+    from moghs.experiments.compare import (Experiment, ExperimentError, compute_metrics, json_safe,
                                            table_markdown, write_results)
     from moghs.experiments.store import RunError
     try:
@@ -154,7 +154,7 @@ def run_metrics_cmd(args) -> int:
         raise UserError(str(exc)) from None
     write_results(exp, res, plots=not args.no_plots)
     if args.json:
-        print_json(res)
+        print_json(json_safe(res))
     else:
         print(table_markdown(res))
     return 0

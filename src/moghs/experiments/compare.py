@@ -87,6 +87,9 @@ class CompareSpec:
         from moghs.config import ConfigError
         if self.episodes < 1:
             raise ConfigError(f"episodes must be at least 1, got {self.episodes}")
+        if len(self.tasks) < 2:  # fronts, their metrics and plots need two objectives
+            raise ConfigError(f"a combination needs at least two tasks, got "
+                              f"{', '.join(self.tasks) or 'none'}")
         if not self.seeds:
             raise ConfigError("at least one seed is needed")
         if not self.algos:
@@ -230,6 +233,17 @@ def compute_metrics(exp: Experiment) -> dict:
             "incomplete": incomplete, "missing": missing, "hv_curves": curves}
 
 
+def json_safe(obj):
+    """The metrics with inf/NaN (an empty front's distances) as null: strict JSON for any reader."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj
+
+
 def _fmt(v: float) -> str:
     if not math.isfinite(v):
         return "∞"
@@ -272,7 +286,7 @@ def table_markdown(res: dict) -> str:
 def write_results(exp: Experiment, res: dict, plots: bool = True) -> list[Path]:
     root = exp.root
     out = []
-    (root / "metrics.json").write_text(json.dumps(res, indent=1, allow_nan=True) + "\n")
+    (root / "metrics.json").write_text(json.dumps(json_safe(res), indent=1, allow_nan=False) + "\n")
     out.append(root / "metrics.json")
     (root / "table.md").write_text(table_markdown(res))
     out.append(root / "table.md")
@@ -311,5 +325,5 @@ def write_plots(exp: Experiment, res: dict) -> list[Path]:
     return paths
 
 
-__all__ = ["CompareSpec", "Experiment", "ExperimentError", "RunError", "compute_metrics",
+__all__ = ["json_safe", "CompareSpec", "Experiment", "ExperimentError", "RunError", "compute_metrics",
            "table_markdown", "write_results", "write_plots", "algorithm_fronts", "REFERENCE_RULE"]

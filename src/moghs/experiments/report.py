@@ -25,7 +25,7 @@ from typing import Callable
 import numpy as np
 
 from . import metrics as M
-from .runs import RunSummary, front_after_each, read_run
+from .runs import RunSummary, front_after_each, invalid_reward, read_run
 from .store import RunError, RunStore
 
 VIDEO_EVERY = 16  # physics steps per video frame: 240 Hz / 16 = 15 frames per second of motion
@@ -43,7 +43,7 @@ class Card:
     key: str
     rules: list[int]
     rewards: list[float]
-    seeds: list[int]  # the planner seed of each objective's first evaluation
+    seeds: list[int]  # per objective, the planner seed of the evaluation that scored `rewards`
     found_by: list[str]
     settings: dict  # the settings of the run the seeds come from
     files: dict = dataclasses.field(default_factory=dict)  # name -> relative path
@@ -51,13 +51,26 @@ class Card:
     notes: list[str] = dataclasses.field(default_factory=list)
 
 
-def _first_seeds(path: Path) -> dict[str, list[int]]:
+def _best_seeds(path: Path) -> dict[str, list[int]]:
+    """Per design and objective, the seed of the evaluation that scored the run's best value.
+
+    A re-evaluated design's stored vector is the component-wise best of its
+    evaluations, so objective i is re-planned with the seed that earned value i
+    (the first such evaluation on ties).
+    """
     store = RunStore.open(path)
     try:
-        out: dict[str, list[int]] = {}
+        sentinel = invalid_reward(store.settings)
+        best: dict[str, tuple[np.ndarray, list[int]]] = {}
         for ev in store.evaluations():
-            out.setdefault(ev.key, list(ev.seeds))
-        return out
+            v = ev.outcome.vector(sentinel)
+            if ev.key not in best:
+                best[ev.key] = (v, list(ev.seeds))
+                continue
+            old, seeds = best[ev.key]
+            best[ev.key] = (np.maximum(old, v),
+                            [new if better else s for new, s, better in zip(ev.seeds, seeds, v > old)])
+        return {k: seeds for k, (_, seeds) in best.items()}
     finally:
         store.close()
 
@@ -72,13 +85,12 @@ def _cards_from_runs(runs: list[tuple[str, RunSummary]], front: np.ndarray) -> l
             members = store.pareto_members()
         finally:
             store.close()
-        seeds = _first_seeds(s.path)
+        seeds = _best_seeds(s.path)
         for key, rules, vec in members:
             if tuple(np.round(np.asarray(vec, dtype=float), 12)) not in on_front:
                 continue
-            if key in cards:
+            if key in cards:  # the rewards, seeds and settings stay those of the first run
                 cards[key].found_by.append(label)
-                cards[key].rewards = list(np.maximum(cards[key].rewards, vec))
                 continue
             cards[key] = Card(key, list(rules), list(vec), seeds.get(key, []), [label], s.settings)
     return sorted(cards.values(), key=lambda c: [-v for v in c.rewards])
@@ -295,8 +307,9 @@ def write_report(source: str | Path, out: str | Path, videos: bool = True, max_c
                  threads: int = 0, log: Callable[[str], None] = lambda s: None) -> Path:
     """Write ``out/index.html`` (and its files) for a run or experiment directory."""
     source, out = Path(source), Path(out)
-    if out.exists() and not (out / "index.html").exists() and any(out.iterdir()):
-        raise ReportError(f"{out} exists and is not a report directory; choose another -o")
+    # Only a directory this function wrote (it leaves report.json) is overwritten.
+    if out.exists() and not (out / "report.json").exists() and any(out.iterdir()):
+        raise ReportError(f"{out} exists and is not a moghs report directory; choose another -o")
     src = _load(source)
     if out.exists():  # an earlier report of the same kind: replace its files
         for sub in ("designs", "plots"):
@@ -304,14 +317,15 @@ def write_report(source: str | Path, out: str | Path, videos: bool = True, max_c
     out.mkdir(parents=True, exist_ok=True)
     log("plots")
     plots = _plots(src, out)
-    cards = _spread(_cards_from_runs(src.runs, src.reference), max_cards)
+    candidates = _cards_from_runs(src.runs, src.reference)
+    cards = _spread(candidates, max_cards)
     for k, card in enumerate(cards):
         log(f"design {k + 1}/{len(cards)}: {card.key}")
         _render_card(card, out, videos, threads, log)
     settings = src.runs[0][1].settings
     subtitle = (f"{_e(src.kind)} <code>{_e(source)}</code> · grammar {_e(settings.get('grammar'))} · "
                 f"planner preset {_e(settings.get('preset'))} · {len(src.runs)} run(s)")
-    shown = "" if len(cards) == len(src.reference) else f" ({len(cards)} of {len(src.reference)} shown)"
+    shown = "" if len(cards) == len(candidates) else f" ({len(cards)} of {len(candidates)} shown)"
     page = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>moghs report: {_e(src.title)}</title>
 <meta name="viewport" content="width=device-width, initial-scale=1">

@@ -1,0 +1,192 @@
+"""``moghs compare`` and ``moghs metrics`` (README "Commands").
+
+Bad input must fail before any run starts: exit code 2, one ``moghs: error:`` line on
+stderr, nothing created. One tiny mock experiment (three objectives, so that dweights is
+skipped) runs end to end in-process and is shared by the module. Every test runs in a
+temporary working directory, so a default ``--out`` (exp/COMBO) could never land in the
+repository.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+
+import pytest
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch is first imported, if it is not yet
+
+from moghs.cli.main import main  # noqa: E402
+from moghs.experiments.combos import COMBOS  # noqa: E402
+
+TINY = ["--set", "opt_iter=1", "--set", "num_samples=2", "--set", "batch_size=4",
+        "--set", "torch_threads=1", "--workers", "1"]
+MOCK = ["compare", "--combo", "mock_a,mock_b,mock_c", "--mock", "--algos", "random,moghs,dweights",
+        "--episodes", "3", "--seeds", "2", *TINY, "--quiet"]
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def assert_one_line_error(code, out, err, *fragments):
+    assert code == 2, (code, out, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("moghs: error:"), err
+    assert "Traceback" not in err
+    for frag in fragments:
+        assert frag in lines[0], (frag, lines[0])
+
+
+@pytest.fixture(autouse=True)
+def in_tmp_dir(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+@pytest.fixture(scope="module")
+def experiment(tmp_path_factory):
+    """``moghs compare`` on a tiny mock experiment; returns (dir, exit code, stdout, stderr)."""
+    root = tmp_path_factory.mktemp("cli-compare")
+    out = root / "exp"
+    mp = pytest.MonkeyPatch()
+    mp.chdir(root)
+    try:
+        o, e = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(o), contextlib.redirect_stderr(e):
+            code = main([*MOCK, "--out", str(out)])
+    finally:
+        mp.undo()
+    return out, code, o.getvalue(), e.getvalue()
+
+
+# ------------------------------------------------------------------ bad input
+
+@pytest.mark.parametrize("argv, fragments", [
+    (["--combo", "flat-desing"], ["unknown combo 'flat-desing'", *COMBOS]),
+    (["--combo", "flat,nope"], ["unknown task 'nope'", "known tasks", "flat", "design"]),
+    (["--combo", "flat,flat"], ["named twice"]),
+    # a mock combo of one objective: refused before running (it used to crash after the runs)
+    (["--combo", "flat-design", "--mock"], ["at least two tasks, got flat-design"]),
+    (["--combo", "design-height", "--algos", "moghs,nope"],
+     ["unknown algorithm 'nope'", "known algorithms", "random"]),
+    (["--combo", "design-height", "--algos", "moghs,moghs"], ["named twice"]),
+    (["--combo", "flat-jump-spin", "--algos", "dweights"],
+     ["nothing to run", "two objectives"]),
+    (["--combo", "design-height", "--episodes", "0"], ["episodes must be at least 1, got 0"]),
+    (["--combo", "design-height", "--episodes", "-3"], ["episodes must be at least 1"]),
+    (["--combo", "design-height", "--seeds", "0"], ["--seeds: the count must be at least 1, got 0"]),
+    (["--combo", "design-height", "--seeds", "a,b"], ["--seeds: expected a count"]),
+    (["--combo", "design-height", "--seeds", "1,1"], ["--seeds: give distinct seeds"]),
+    (["--combo", "design-height", "--set", "no_such_field=1"], ["no_such_field"]),
+    (["--combo", "design-height", "--preset", "nope"], ["nope"]),
+    ([], ["give --combo NAME (or --resume DIR)"]),
+])
+def test_compare_bad_input(capsys, in_tmp_dir, argv, fragments):
+    out_dir = in_tmp_dir / "exp-out"
+    code, out, err = run(capsys, "compare", *argv, "--out", out_dir, "--quiet")
+    assert_one_line_error(code, out, err, *fragments)
+    assert not out_dir.exists()
+    assert list(in_tmp_dir.iterdir()) == []  # nothing anywhere (no default exp/ either)
+
+
+def test_compare_out_not_empty(capsys, in_tmp_dir):
+    (in_tmp_dir / "busy").mkdir()
+    (in_tmp_dir / "busy" / "mine.txt").write_text("x")
+    code, out, err = run(capsys, *MOCK, "--out", in_tmp_dir / "busy")
+    assert_one_line_error(code, out, err, "not an empty directory", "--out")
+    assert [p.name for p in (in_tmp_dir / "busy").iterdir()] == ["mine.txt"]
+
+
+def test_compare_resume_non_experiment_dir(capsys, in_tmp_dir):
+    (in_tmp_dir / "plain").mkdir()
+    code, out, err = run(capsys, "compare", "--resume", in_tmp_dir / "plain", "--quiet")
+    assert_one_line_error(code, out, err, "is not an experiment directory", "compare.json")
+    assert list((in_tmp_dir / "plain").iterdir()) == []
+    code, out, err = run(capsys, "compare", "--resume", in_tmp_dir / "missing", "--quiet")
+    assert_one_line_error(code, out, err, "is not an experiment directory")
+    assert not (in_tmp_dir / "missing").exists()
+
+
+@pytest.mark.parametrize("extra", [["--combo", "design-height"], ["--out", "elsewhere"]])
+def test_compare_resume_with_combo_or_out(capsys, in_tmp_dir, experiment, extra):
+    exp_dir = experiment[0]
+    before = sorted(p.name for p in exp_dir.iterdir())
+    code, out, err = run(capsys, "compare", "--resume", exp_dir, *extra, "--quiet")
+    assert_one_line_error(code, out, err, "--resume DIR continues an experiment", "leave out --combo")
+    assert sorted(p.name for p in exp_dir.iterdir()) == before
+    assert list(in_tmp_dir.iterdir()) == []
+
+
+def test_compare_existing_experiment_points_to_resume(capsys, experiment):
+    exp_dir = experiment[0]
+    code, out, err = run(capsys, *MOCK, "--out", exp_dir)
+    assert_one_line_error(code, out, err, "already holds an experiment",
+                          f"moghs compare --resume {exp_dir}")
+
+
+def test_metrics_bad_input(capsys, in_tmp_dir):
+    code, out, err = run(capsys, "metrics", in_tmp_dir)
+    assert_one_line_error(code, out, err, "is not an experiment directory")
+    code, out, err = run(capsys, "metrics", in_tmp_dir / "missing", "--json")
+    assert_one_line_error(code, out, err, "is not an experiment directory")
+    assert out == ""
+
+
+# ------------------------------------------------------------------ end to end
+
+def test_compare_end_to_end(experiment):
+    exp_dir, code, out, err = experiment
+    assert code == 0, err
+    assert "moghs: note: dweights skipped: discrete weights is defined for two objectives" in err
+    assert "4 runs of 3 episodes" in err
+    names = {p.relative_to(exp_dir).as_posix() for p in exp_dir.rglob("*") if p.is_file()}
+    assert {"compare.json", "metrics.json", "table.md", "table.csv", "plots/front.png",
+            "plots/hypervolume.png"} <= names
+    runs = sorted(p.name for p in (exp_dir / "runs").iterdir())
+    assert runs == ["moghs-s0", "moghs-s1", "random-s0", "random-s1"]  # no dweights run
+    table = (exp_dir / "table.md").read_text()
+    assert table.startswith("# mock_a-mock_b-mock_c: mock_a, mock_b, mock_c")
+    assert "| dweights | 0 | skipped: discrete weights" in table
+    assert "| random | 2 |" in table and "| moghs | 2 |" in table
+    assert table.strip() in out  # the table is printed too
+    res = json.loads((exp_dir / "metrics.json").read_text())
+    assert list(res["summary"]) == ["random", "moghs"]
+    assert list(res["skipped"]) == ["dweights"]
+    assert all(r["complete"] for r in res["runs"])
+
+
+def test_compare_resume_of_a_finished_experiment_redoes_nothing(capsys, experiment):
+    exp_dir = experiment[0]
+    sizes = {p: p.stat().st_size for p in (exp_dir / "runs").rglob("run.sqlite")}
+    before = json.loads((exp_dir / "metrics.json").read_text())
+    code, out, err = run(capsys, "compare", "--resume", exp_dir, "--quiet")
+    assert code == 0, err
+    assert "(resumed)" in err
+    assert err.count(": complete") == 4
+    assert {p: p.stat().st_size for p in sizes} == sizes
+    after = json.loads((exp_dir / "metrics.json").read_text())
+    for k in ("reference_front", "summary", "best", "hv_curves"):
+        assert after[k] == before[k]
+
+
+def test_metrics_json_equals_metrics_json_file(capsys, experiment):
+    exp_dir = experiment[0]
+    code, out, err = run(capsys, "metrics", exp_dir, "--json", "--no-plots")
+    assert code == 0, err
+    printed = json.loads(out)
+    assert printed == json.loads((exp_dir / "metrics.json").read_text())
+    assert printed["combo"] == "mock_a-mock_b-mock_c"
+    assert printed["objectives"] == ["mock_a", "mock_b", "mock_c"]
+
+
+def test_metrics_table_equals_table_md(capsys, experiment):
+    exp_dir = experiment[0]
+    code, out, err = run(capsys, "metrics", exp_dir, "--no-plots")
+    assert code == 0, err
+    assert out == (exp_dir / "table.md").read_text() + "\n"

@@ -1,0 +1,325 @@
+"""``write_report`` and ``moghs report``: the static HTML report of a run or an experiment.
+
+A tiny real run (flat,design, quick planner, 4 episodes) and its report are built once
+(report_fixtures); the page must reference only files inside its directory, its images must
+be real pictures, every card must show the design's rules and stored rewards, and the
+re-planned motion must score what the run recorded.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from report_fixtures import (
+    parse_html,
+    reference_problems,
+    references,
+    rendering_or_skip,
+    tiny_mock_experiment,
+    tiny_real_report,
+    tiny_real_run,
+)
+
+from moghs.cli.main import main
+from moghs.experiments.report import STILL_SIZE, VIDEO_SIZE, ReportError, write_report
+
+
+def run_cli(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def assert_picture(path: Path, size=None, min_var: float = 100.0) -> None:
+    with Image.open(path) as img:
+        img.verify()
+    with Image.open(path) as img:
+        assert img.format == "PNG", path
+        if size is not None:
+            assert img.size == tuple(size), (path, img.size)
+        grey = np.asarray(img.convert("L"), dtype=float)
+    assert grey.var() > min_var, f"{path} looks blank (grey variance {grey.var():.1f})"
+
+
+def pareto_rows(run: Path) -> dict[str, tuple[list[int], list[float]]]:
+    conn = sqlite3.connect(run / "run.sqlite", timeout=30)
+    try:
+        return {k: (json.loads(r), json.loads(v))
+                for k, r, v in conn.execute("SELECT design_key, rules, rewards FROM pareto")}
+    finally:
+        conn.close()
+
+
+def first_seeds(run: Path) -> dict[str, list[int]]:
+    conn = sqlite3.connect(run / "run.sqlite", timeout=30)
+    try:
+        out: dict[str, list[int]] = {}
+        for k, s in conn.execute("SELECT design_key, seeds FROM evaluations ORDER BY episode"):
+            out.setdefault(k, json.loads(s))
+        return out
+    finally:
+        conn.close()
+
+
+def num(v: float) -> str:  # the page's number format
+    return f"{v:.4g}"
+
+
+@pytest.fixture(scope="module")
+def real_run(tmp_path_factory):
+    return tiny_real_run(tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory, real_run):
+    out = tiny_real_report(tmp_path_factory)
+    return out, json.loads((out / "report.json").read_text()), parse_html((out / "index.html").read_text())
+
+
+# ------------------------------------------------------------------ the page and its files
+
+def test_index_and_report_json_exist(report, real_run):
+    out, data, _ = report
+    assert (out / "index.html").is_file()
+    assert data["kind"] == "run" and data["objectives"] == ["flat", "design"]
+    assert Path(data["source"]) == real_run
+    assert data["cards"], "no design cards"
+
+
+def test_page_references_only_files_inside_the_report(report):
+    out, _, root = report
+    refs = references(root)
+    assert len(refs) >= 4  # plots and their SVG links at least
+    for _, _, value in refs:
+        assert not value.startswith(("http://", "https://", "//", "/", "file:")), value
+    assert reference_problems(out) == []
+
+
+def test_reference_checker_reports_bad_references(tmp_path):
+    (tmp_path / "ok.png").write_bytes(b"x")
+    (tmp_path / "index.html").write_text(
+        "<html><head><link rel='icon' href='data:,'></head><body><a href='#top'>top</a>"
+        "<img src='ok.png'><img src='missing.png'><img src='/etc/hosts'>"
+        "<script src='https://cdn.example.com/x.js'></script><a href='../outside.txt'>x</a>"
+        "</body></html>")
+    (tmp_path.parent / "outside.txt").write_text("x")
+    problems = reference_problems(tmp_path)
+    assert len(problems) == 4, problems
+    assert "missing.png" in problems[0] and "no such file" in problems[0]
+    assert "absolute" in problems[1]
+    assert "not a relative path" in problems[2]
+    assert "outside the report" in problems[3]
+
+
+def test_plots_and_stills_are_real_pictures(report):
+    rendering_or_skip()
+    out, data, _ = report
+    assert_picture(out / "plots" / "front.png")
+    assert_picture(out / "plots" / "hypervolume.png")
+    for card in data["cards"]:
+        assert "still" in card["files"], card["notes"]
+        assert_picture(out / card["files"]["still"], size=STILL_SIZE)
+        assert (out / card["files"]["mjcf"]).read_text().lstrip().startswith("<mujoco")
+
+
+def test_cards_are_the_run_front_with_rules_and_rewards(report, real_run):
+    out, data, root = report
+    front = pareto_rows(real_run)
+    cards = root.find_all("div", cls="card")
+    assert len(cards) == len(data["cards"]) == len(front)  # all of it (under the 12-card limit)
+    seeds = first_seeds(real_run)
+    for node, card in zip(cards, data["cards"]):
+        key = card["key"]
+        rules, rewards = front[key]
+        assert node.attrs["id"] == f"d-{key}"
+        assert card["rules"] == rules and card["rewards"] == rewards
+        assert card["seeds"] == seeds[key]
+        assert card["found_by"] == ["moghs s0"]
+        (code,) = node.find_all("code")
+        assert code.text == ", ".join(map(str, rules))
+        cells = [[td.text for td in tr.find_all("td")] for tr in node.find_all("tr")]
+        assert [c[0] for c in cells] == ["flat", "design"]
+        for (name, shown), value in zip(cells, rewards):
+            assert shown.split(" (replayed")[0].strip() == num(value), (name, shown)
+        assert key in node.find_all("h3")[0].text
+    # sorted by the first objective, best first
+    firsts = [c["rewards"][0] for c in data["cards"]]
+    assert firsts == sorted(firsts, reverse=True)
+
+
+def test_replayed_motion_scores_the_stored_reward(report):
+    out, data, root = report
+    for card, node in zip(data["cards"], root.find_all("div", cls="card")):
+        assert set(card["replayed"]) == {"flat"}  # the planner task; design needs no motion
+        assert card["replayed"]["flat"] == pytest.approx(card["rewards"][0], rel=1e-9, abs=1e-12)
+        assert card["notes"] == []
+        assert f"(replayed: {num(card['replayed']['flat'])})" in node.text
+
+
+def test_motion_videos(report):
+    rendering_or_skip()
+    out, data, root = report
+    for card, node in zip(data["cards"], root.find_all("div", cls="card")):
+        rel = card["files"]["video:flat"]
+        assert rel == f"designs/{card['key']}/flat.gif"
+        with Image.open(out / rel) as gif:
+            assert gif.format == "GIF" and gif.size == VIDEO_SIZE
+            assert gif.n_frames > 1
+        links = {a.attrs["href"]: a.text for a in node.find_all("a")}
+        assert links[rel] == "motion on flat"
+        assert links[card["files"]["mjcf"]] == "MJCF"
+
+
+def test_run_metrics_table(report, real_run):
+    from moghs.experiments.metrics import hypervolume
+    _, _, root = report
+    (table,) = [t for t in root.find_all("table") if t.attrs.get("id") == "metrics"]
+    rows = [[c.text for c in tr.children if c.tag in ("td", "th")] for tr in table.find_all("tr")]
+    assert rows[0][:4] == ["run", "episodes", "front", "HV ↑"]
+    assert rows[1][0] == "moghs s0"
+    assert rows[1][1].startswith("4 / 4 (complete)")
+    vecs = np.array([v for _, v in pareto_rows(real_run).values()], dtype=float)
+    assert rows[1][3] == num(hypervolume(vecs))
+
+
+# ------------------------------------------------------------------ options and other sources
+
+def test_no_video_gives_no_gifs(capsys, real_run, tmp_path):
+    out = tmp_path / "novideo"
+    code, stdout, err = run_cli(capsys, "report", real_run, "-o", out, "--no-video", "--quiet",
+                                "--threads", "1")
+    assert code == 0, err
+    assert stdout.strip() == f"open {(out / 'index.html').resolve().as_uri()}"
+    assert list(out.rglob("*.gif")) == []
+    page = (out / "index.html").read_text()
+    assert "motion on" not in page and ".gif" not in page
+    data = json.loads((out / "report.json").read_text())
+    assert data["cards"] and all(c["replayed"] == {} for c in data["cards"])
+    assert reference_problems(out) == []
+
+
+def test_max_designs_and_rewriting_a_report(real_run, tmp_path):
+    out = tmp_path / "rep"
+    write_report(real_run, out, videos=False, max_cards=12)
+    n = len(json.loads((out / "report.json").read_text())["cards"])
+    write_report(real_run, out, videos=False, max_cards=1)  # same directory: replaced, not merged
+    data = json.loads((out / "report.json").read_text())
+    assert len(data["cards"]) == 1
+    assert [p.name for p in (out / "designs").iterdir()] == [data["cards"][0]["key"]]
+    page = (out / "index.html").read_text()
+    assert page.count("class='card'") == 1
+    if n > 1:
+        assert f"(1 of {n} shown)" in page
+    assert reference_problems(out) == []
+
+
+def test_report_of_a_mock_experiment(tmp_path_factory, tmp_path):
+    from moghs.experiments.compare import Experiment, compute_metrics
+    exp = tiny_mock_experiment(tmp_path_factory)
+    out = tmp_path / "exp-report"
+    write_report(exp, out, videos=True, threads=1)
+    data = json.loads((out / "report.json").read_text())
+    assert data["kind"] == "experiment" and data["objectives"] == ["mock_a", "mock_b"]
+    assert list(out.rglob("*.gif")) == []  # mock objectives have no motion
+    assert all(c["replayed"] == {} for c in data["cards"])
+    page = (out / "index.html").read_text()
+    root = parse_html(page)
+    (table,) = [t for t in root.find_all("table") if t.attrs.get("id") == "metrics"]
+    algos = [tr.find_all("td")[0].text for tr in table.find_all("tr")[1:]]
+    assert algos == ["random", "moghs"]
+    assert reference_problems(out) == []
+
+    # one card per design on the reference front, with the values a run recorded for it
+    res = compute_metrics(Experiment.open(exp))
+    reference = {tuple(p) for p in res["reference_front"]}
+    on_front: dict[str, set[str]] = {}
+    for algo, seed in Experiment.open(exp).spec.planned():
+        for key, (_, vec) in pareto_rows(exp / "runs" / f"{algo}-s{seed}").items():
+            if tuple(vec) in reference:
+                on_front.setdefault(key, set()).add(f"{algo} s{seed}")
+    assert {c["key"] for c in data["cards"]} == set(on_front)
+    assert len(data["cards"]) == len(root.find_all("div", cls="card"))
+    assert "shown)" not in page  # all of them are shown
+    for card in data["cards"]:
+        assert set(card["found_by"]) == on_front[card["key"]]
+        assert tuple(card["rewards"]) in reference  # a recorded vector, not a merge of several
+        run = exp / "runs" / card["found_by"][0].replace(" s", "-s")
+        assert pareto_rows(run)[card["key"]][1] == card["rewards"]
+
+
+def test_card_seeds_are_those_that_earned_the_stored_rewards(tmp_path_factory, tmp_path):
+    """A re-evaluated design's stored vector is the component-wise best of its evaluations;
+    the card's seed for objective i must be one whose evaluation scored value i."""
+    exp = tiny_mock_experiment(tmp_path_factory)
+    out = tmp_path / "exp-report"
+    write_report(exp, out, videos=False)
+    data = json.loads((out / "report.json").read_text())
+    for card in data["cards"]:
+        run = exp / "runs" / card["found_by"][0].replace(" s", "-s")
+        conn = sqlite3.connect(run / "run.sqlite", timeout=30)
+        try:
+            evals = [(json.loads(s), json.loads(r)) for s, r in conn.execute(
+                "SELECT seeds, rewards FROM evaluations WHERE design_key=? ORDER BY episode",
+                (card["key"],))]
+        finally:
+            conn.close()
+        assert evals, card["key"]
+        for i, (seed, value) in enumerate(zip(card["seeds"], card["rewards"])):
+            assert any(s[i] == seed and r[i] == value for s, r in evals), (card["key"], i, evals)
+
+    # the same rule for every design of every run, where some design's best value in some
+    # objective comes from a later evaluation than its first
+    from moghs.experiments.report import _best_seeds
+    later_best = 0
+    for run in sorted((exp / "runs").iterdir()):
+        conn = sqlite3.connect(run / "run.sqlite", timeout=30)
+        try:
+            rows = conn.execute("SELECT design_key, seeds, rewards FROM evaluations "
+                                "ORDER BY episode").fetchall()
+        finally:
+            conn.close()
+        per: dict[str, list[tuple[list[int], list[float]]]] = {}
+        for key, seeds, rewards in rows:
+            per.setdefault(key, []).append((json.loads(seeds), json.loads(rewards)))
+        got = _best_seeds(run)
+        assert set(got) == set(per)
+        for key, evals in per.items():
+            for i in range(2):
+                best = max(r[i] for _, r in evals)
+                first_best = next(s[i] for s, r in evals if r[i] == best)
+                assert got[key][i] == first_best, (run.name, key, i, evals)
+                later_best += first_best != evals[0][0][i]
+    assert later_best >= 1, "no design is re-evaluated with a better value: the check is vacuous"
+
+
+def test_report_refuses_a_directory_that_is_no_run(capsys, tmp_path):
+    (tmp_path / "plain").mkdir()
+    code, out, err = run_cli(capsys, "report", tmp_path / "plain", "-o", tmp_path / "rep", "--quiet")
+    assert code == 2, (out, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("moghs: error:"), err
+    assert "is neither a run nor an experiment directory" in lines[0]
+    assert not (tmp_path / "rep").exists()
+    with pytest.raises(ReportError):
+        write_report(tmp_path / "plain", tmp_path / "rep2")
+
+
+def test_report_refuses_to_overwrite_other_files(capsys, real_run, tmp_path):
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    (busy / "keep.txt").write_text("mine")
+    code, out, err = run_cli(capsys, "report", real_run, "-o", busy, "--quiet", "--no-video")
+    assert code == 2 and "is not a moghs report directory" in err, err
+    assert [p.name for p in busy.iterdir()] == ["keep.txt"]
+    # an index.html alone (someone else's page) does not make it a moghs report
+    (busy / "index.html").write_text("<p>theirs</p>")
+    code, out, err = run_cli(capsys, "report", real_run, "-o", busy, "--quiet", "--no-video")
+    assert code == 2 and (busy / "index.html").read_text() == "<p>theirs</p>"
+    code, out, err = run_cli(capsys, "report", real_run, "-o", tmp_path / "r", "--max-designs", "0")
+    assert code == 2 and "--max-designs must be at least 1" in err, err
