@@ -131,7 +131,7 @@ def test_plots_and_stills_are_real_pictures(report):
 def test_cards_are_the_run_front_with_rules_and_rewards(report, real_run):
     out, data, root = report
     front = pareto_rows(real_run)
-    cards = root.find_all("div", cls="card")
+    cards = root.find_all("div", cls="pareto")
     assert len(cards) == len(data["cards"]) == len(front)  # all of it (under the 12-card limit)
     seeds = first_seeds(real_run)
     for node, card in zip(cards, data["cards"]):
@@ -213,7 +213,7 @@ def test_max_designs_and_rewriting_a_report(real_run, tmp_path):
     assert len(data["cards"]) == 1
     assert [p.name for p in (out / "designs").iterdir()] == [data["cards"][0]["key"]]
     page = (out / "index.html").read_text()
-    assert page.count("class='card'") == 1
+    assert page.count("class='card pareto'") == 1 and "runner-up" not in page
     if n > 1:
         assert f"(1 of {n} shown)" in page
     assert reference_problems(out) == []
@@ -244,7 +244,7 @@ def test_report_of_a_mock_experiment(tmp_path_factory, tmp_path):
             if tuple(vec) in reference:
                 on_front.setdefault(key, set()).add(f"{algo} s{seed}")
     assert {c["key"] for c in data["cards"]} == set(on_front)
-    assert len(data["cards"]) == len(root.find_all("div", cls="card"))
+    assert len(data["cards"]) == len(root.find_all("div", cls="pareto"))
     assert "shown)" not in page  # all of them are shown
     for card in data["cards"]:
         assert set(card["found_by"]) == on_front[card["key"]]
@@ -323,3 +323,50 @@ def test_report_refuses_to_overwrite_other_files(capsys, real_run, tmp_path):
     assert code == 2 and (busy / "index.html").read_text() == "<p>theirs</p>"
     code, out, err = run_cli(capsys, "report", real_run, "-o", tmp_path / "r", "--max-designs", "0")
     assert code == 2 and "--max-designs must be at least 1" in err, err
+
+
+def test_small_front_is_followed_by_runners_up(tmp_path):
+    """A front smaller than MIN_CARDS gets the next non-dominated layers, best first."""
+    import moocore
+
+    from moghs.experiments.report import MIN_CARDS
+    from moghs.experiments.runs import read_run
+    rendering_or_skip()
+    run = tiny_mock_experiment_run(tmp_path)
+    write_report(run, tmp_path / "r", videos=False, max_cards=12, min_cards=12)
+    data = json.loads((tmp_path / "r" / "report.json").read_text())
+    front_keys = {c["key"] for c in data["cards"]}
+    ups = data["runners_up"]
+    summary = read_run(run)
+    valid = {k for k, v in zip(summary.keys, summary.vectors) if (v > -2.0).all()}
+    expected = min(12 - len(front_keys), len(valid - front_keys))
+    assert len(ups) == expected > 0
+    assert not front_keys & {c["key"] for c in ups}
+    # each runner-up is dominated by a front design, and no later one dominates an earlier one
+    front = np.array([c["rewards"] for c in data["cards"]])
+    for i, c in enumerate(ups):
+        v = np.array(c["rewards"])
+        assert any((f >= v).all() and (f > v).any() for f in front)
+        later = np.array([u["rewards"] for u in ups[i + 1:]]).reshape(-1, len(v))
+        assert not any((w >= v).all() and (w > v).any() for w in later)
+    page = (tmp_path / "r" / "index.html").read_text()
+    assert "Next best designs" in page
+    assert len(parse_html(page).find_all("div", cls="runner-up")) == len(ups)
+    assert MIN_CARDS >= 3  # the demo's report shows at least three designs
+    assert reference_problems(tmp_path / "r") == []
+    assert moocore.is_nondominated(front, maximise=True).all()
+
+
+def tiny_mock_experiment_run(tmp_path) -> Path:
+    """A 12-episode random-search mock run: a few designs on the front, more behind it."""
+    from moghs.experiments.runs import drive
+    from moghs.experiments.store import RunStore
+    from moghs.search import SearchSettings
+    settings = SearchSettings(algo="random", tasks=["mock_a", "mock_b"], episodes=12, seed=3,
+                              evaluator="mock")
+    store = RunStore.create(tmp_path / "run", settings.to_json())
+    try:
+        drive(store, settings)
+    finally:
+        store.close()
+    return tmp_path / "run"

@@ -32,6 +32,7 @@ VIDEO_EVERY = 16  # physics steps per video frame: 240 Hz / 16 = 15 frames per s
 VIDEO_FPS = 15
 STILL_SIZE = (480, 360)
 VIDEO_SIZE = (320, 240)
+MIN_CARDS = 6
 
 
 class ReportError(ValueError):
@@ -51,8 +52,8 @@ class Card:
     notes: list[str] = dataclasses.field(default_factory=list)
 
 
-def _best_seeds(path: Path) -> dict[str, list[int]]:
-    """Per design and objective, the seed of the evaluation that scored the run's best value.
+def _best_evaluations(path: Path) -> dict[str, tuple[np.ndarray, list[int], list[int], bool]]:
+    """Per design: (best vector, seed per objective, rules, valid) over the run's evaluations.
 
     A re-evaluated design's stored vector is the component-wise best of its
     evaluations, so objective i is re-planned with the seed that earned value i
@@ -61,18 +62,50 @@ def _best_seeds(path: Path) -> dict[str, list[int]]:
     store = RunStore.open(path)
     try:
         sentinel = invalid_reward(store.settings)
-        best: dict[str, tuple[np.ndarray, list[int]]] = {}
+        best: dict[str, tuple[np.ndarray, list[int], list[int], bool]] = {}
         for ev in store.evaluations():
             v = ev.outcome.vector(sentinel)
             if ev.key not in best:
-                best[ev.key] = (v, list(ev.seeds))
+                best[ev.key] = (v, list(ev.seeds), list(ev.rules), ev.outcome.valid)
                 continue
-            old, seeds = best[ev.key]
+            old, seeds, rules, valid = best[ev.key]
             best[ev.key] = (np.maximum(old, v),
-                            [new if better else s for new, s, better in zip(ev.seeds, seeds, v > old)])
-        return {k: seeds for k, (_, seeds) in best.items()}
+                            [new if better else s for new, s, better in zip(ev.seeds, seeds, v > old)],
+                            rules, valid or ev.outcome.valid)
+        return best
     finally:
         store.close()
+
+
+def _best_seeds(path: Path) -> dict[str, list[int]]:
+    return {k: seeds for k, (_, seeds, _, _) in _best_evaluations(path).items()}
+
+
+def _runner_up_cards(runs: list[tuple[str, RunSummary]], exclude: set[str], n: int) -> list[Card]:
+    """The best designs off the front: the next non-dominated layers of all valid designs.
+
+    A short run's front can hold one or two designs, too few to see what the
+    search found; the layers behind it show the runners-up in the same order
+    of merit.
+    """
+    import moocore
+    pool: dict[str, Card] = {}
+    for label, s in runs:
+        for key, (vec, seeds, rules, valid) in _best_evaluations(s.path).items():
+            if not valid or key in exclude:
+                continue
+            if key in pool:
+                pool[key].found_by.append(label)
+            else:
+                pool[key] = Card(key, rules, [float(x) for x in vec], seeds, [label], s.settings)
+    keys, out = list(pool), []
+    while keys and len(out) < n:
+        pts = np.array([pool[k].rewards for k in keys])
+        nd = moocore.is_nondominated(pts, maximise=True, keep_weakly=True)
+        layer = sorted((pool[k] for k, f in zip(keys, nd) if f), key=lambda c: [-v for v in c.rewards])
+        out += layer[:n - len(out)]
+        keys = [k for k, f in zip(keys, nd) if not f]
+    return out
 
 
 def _cards_from_runs(runs: list[tuple[str, RunSummary]], front: np.ndarray) -> list[Card]:
@@ -280,7 +313,7 @@ def _metrics_html(src: Source) -> str:
             f"<p class='rule'>{_e(REFERENCE_RULE.split(' GD, IGD')[0])}</p>")
 
 
-def _card_html(card: Card, objectives: list[str]) -> str:
+def _card_html(card: Card, objectives: list[str], kind: str = "pareto") -> str:
     img = (f"<img src='{_e(card.files['still'])}' alt='render of design {_e(card.key)}'>"
            if "still" in card.files else "")
     rows = []
@@ -297,15 +330,28 @@ def _card_html(card: Card, objectives: list[str]) -> str:
         if name.startswith("video:"):
             links.append(f"<a href='{_e(rel)}'>motion on {_e(name[6:])}</a>")
     notes = "".join(f"<p class='note'>{_e(n)}</p>" for n in card.notes)
-    return (f"<div class='card' id='d-{_e(card.key)}'>{img}<h3>{_e(card.key)}</h3>"
+    return (f"<div class='card {kind}' id='d-{_e(card.key)}'>{img}<h3>{_e(card.key)}</h3>"
             f"<code>{_e(', '.join(map(str, card.rules)))}</code>"
             f"<table>{''.join(rows)}</table><p>found by {_e(', '.join(card.found_by))}</p>"
             f"<p>{' · '.join(links)}</p>{notes}</div>")
 
 
+def _runner_up_html(cards: list[Card], objectives: list[str]) -> str:
+    if not cards:
+        return ""
+    return ("<h2>Next best designs</h2><p class='rule'>The front is small, so the best designs "
+            "behind it follow (the next non-dominated layers of all valid designs).</p>"
+            f"<div class='cards'>{''.join(_card_html(c, objectives, 'runner-up') for c in cards)}</div>")
+
+
 def write_report(source: str | Path, out: str | Path, videos: bool = True, max_cards: int = 12,
-                 threads: int = 0, log: Callable[[str], None] = lambda s: None) -> Path:
-    """Write ``out/index.html`` (and its files) for a run or experiment directory."""
+                 threads: int = 0, log: Callable[[str], None] = lambda s: None,
+                 min_cards: int = MIN_CARDS) -> Path:
+    """Write ``out/index.html`` (and its files) for a run or experiment directory.
+
+    At most ``max_cards`` Pareto designs get a card; a front smaller than
+    ``min_cards`` is followed by runners-up up to that number.
+    """
     source, out = Path(source), Path(out)
     # Only a directory this function wrote (it leaves report.json) is overwritten.
     if out.exists() and not (out / "report.json").exists() and any(out.iterdir()):
@@ -319,8 +365,13 @@ def write_report(source: str | Path, out: str | Path, videos: bool = True, max_c
     plots = _plots(src, out)
     candidates = _cards_from_runs(src.runs, src.reference)
     cards = _spread(candidates, max_cards)
+    extra = _runner_up_cards(src.runs, {c.key for c in candidates},
+                             max(0, min(min_cards, max_cards) - len(cards)))
     for k, card in enumerate(cards):
         log(f"design {k + 1}/{len(cards)}: {card.key}")
+        _render_card(card, out, videos, threads, log)
+    for k, card in enumerate(extra):
+        log(f"runner-up {k + 1}/{len(extra)}: {card.key}")
         _render_card(card, out, videos, threads, log)
     settings = src.runs[0][1].settings
     subtitle = (f"{_e(src.kind)} <code>{_e(source)}</code> · grammar {_e(settings.get('grammar'))} · "
@@ -339,11 +390,13 @@ def write_report(source: str | Path, out: str | Path, videos: bool = True, max_c
 <figure><a href="{plots['hv_svg']}"><img id="hv-plot" src="{plots['hv']}" alt="hypervolume against episodes"></a>
 <figcaption>Hypervolume (reference point: origin) after each episode: mean and min–max over seeds.</figcaption></figure></div>
 <h2>Pareto designs{shown}</h2><div class="cards">{''.join(_card_html(c, src.objectives) for c in cards)}</div>
+{_runner_up_html(extra, src.objectives)}
 <p class="rule">Generated by moghs. Motions are re-planned with each design's recorded seed and the run's planner preset, then replayed.</p>
 </body></html>
 """
     (out / "index.html").write_text(page)
     (out / "report.json").write_text(json.dumps(
         {"source": str(source), "kind": src.kind, "objectives": src.objectives,
-         "cards": [dataclasses.asdict(c) | {"settings": None} for c in cards]}, indent=1) + "\n")
+         "cards": [dataclasses.asdict(c) | {"settings": None} for c in cards],
+         "runners_up": [dataclasses.asdict(c) | {"settings": None} for c in extra]}, indent=1) + "\n")
     return out / "index.html"
