@@ -24,6 +24,15 @@ def add_rules_option(p: argparse.ArgumentParser, required: bool = True) -> None:
                    help='rule indices, comma- or space-separated, e.g. "0, 7, 6, 3"')
 
 
+def add_setting_options(p: argparse.ArgumentParser, algo_help: str) -> None:
+    """--set, --planner-set and --mock, shared by the commands that start searches."""
+    p.add_argument("--set", dest="overrides", action="append", metavar="FIELD=VALUE", help=algo_help)
+    p.add_argument("--planner-set", dest="planner_overrides", action="append", metavar="FIELD=VALUE",
+                   help="planner setting, e.g. --planner-set samples=32")
+    p.add_argument("--mock", action="store_true",
+                   help="use the cheap deterministic mock evaluator (tests, speed checks)")
+
+
 def load_grammar_arg(args):
     from moghs.grammar import GrammarWarning, load_grammar
     with warnings.catch_warnings(record=True) as caught:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import UserError, add_grammar_option, print_json
+from .common import UserError, add_grammar_option, add_setting_options, print_json
 from .progress import ProgressBar
 
 
@@ -31,12 +31,7 @@ def register(sub) -> None:
                    help="cores for each run's evaluations (default: all)")
     p.add_argument("--out", metavar="DIR", help="experiment directory (default exp/COMBO)")
     p.add_argument("--resume", metavar="DIR", help="continue the experiment in DIR")
-    p.add_argument("--set", dest="overrides", action="append", metavar="FIELD=VALUE",
-                   help="algorithm setting for every algorithm that has it, e.g. --set opt_iter=5")
-    p.add_argument("--planner-set", dest="planner_overrides", action="append", metavar="FIELD=VALUE",
-                   help="planner setting, e.g. --planner-set samples=32")
-    p.add_argument("--mock", action="store_true",
-                   help="the cheap deterministic mock evaluator (tests, speed checks)")
+    add_setting_options(p, "algorithm setting for every algorithm that has it, e.g. --set opt_iter=5")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     add_grammar_option(p)
     p.set_defaults(func=run_compare_cmd)

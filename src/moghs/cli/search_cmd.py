@@ -6,7 +6,7 @@ import sys
 import time
 from pathlib import Path
 
-from .common import UserError, add_grammar_option, print_json
+from .common import UserError, add_grammar_option, add_setting_options, print_json
 from .progress import ProgressBar
 
 
@@ -24,12 +24,7 @@ def register(sub) -> None:
     p.add_argument("--workers", type=int, default=0,
                    help="cores for evaluations (default: all); planner tasks run in parallel")
     p.add_argument("--out", metavar="DIR", help="run directory (default runs/ALGO-TASKS-sSEED-TIME)")
-    p.add_argument("--set", dest="overrides", action="append", metavar="FIELD=VALUE",
-                   help="algorithm setting, e.g. --set num_samples=8 or --set weight=0.5,0.5")
-    p.add_argument("--planner-set", dest="planner_overrides", action="append", metavar="FIELD=VALUE",
-                   help="planner setting, e.g. --planner-set samples=32")
-    p.add_argument("--mock", action="store_true",
-                   help="use the cheap deterministic mock evaluator (tests, speed checks)")
+    add_setting_options(p, "algorithm setting, e.g. --set num_samples=8 or --set weight=0.5,0.5")
     p.add_argument("--checkpoint-every", type=int, default=1, metavar="N",
                    help="checkpoint every N episodes (default 1: exact resume)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
