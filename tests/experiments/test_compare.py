@@ -514,3 +514,55 @@ def test_spec_round_trips_through_compare_json(finished):
     data = json.loads((exp.root / "compare.json").read_text())
     assert data == dataclasses.asdict(exp.spec)
     assert CompareSpec(**data) == exp.spec
+
+
+def test_a_run_held_by_another_process_is_skipped_then_waited_for(tmp_path):
+    """Two `moghs compare --resume` processes can share one experiment: runs are locked."""
+    import subprocess
+    import sys
+    import textwrap
+
+    from moghs.experiments.store import RunBusyError
+    spec = CompareSpec(combo="mock_a-mock_b", tasks=["mock_a", "mock_b"], algos=["random"],
+                       seeds=[0, 1], episodes=4, evaluator="mock")
+    exp = Experiment.create(tmp_path / "exp", spec)
+    held = exp.run_dir("random", 0)
+    store = open_or_create(held, spec.settings("random", 0))
+    store.lock()
+    # another process sees the run as busy, and `moghs resume` says so in one line
+    code = textwrap.dedent(f"""
+        from moghs.experiments.store import RunStore, RunBusyError
+        s = RunStore.open({str(held)!r})
+        try:
+            s.lock()
+        except RunBusyError as exc:
+            print("busy:", exc)
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert f"busy: {held} is being run by another process" in out.stdout, out.stderr
+    cli = subprocess.run([sys.executable, "-m", "moghs.cli.main", "resume", str(held), "--quiet"],
+                         capture_output=True, text=True, timeout=60)
+    assert cli.returncode == 2 and "being run by another process" in cli.stderr
+
+    order = []
+
+    def on_start(k, n, algo, seed, done):
+        order.append(("start", seed))
+        return None
+
+    def on_wait(algo, seed, path):
+        order.append(("wait", seed))
+        store.close()  # the "other process" lets go; the waiting run then finishes here
+
+    Experiment.open(exp.root).run(on_start, on_wait)
+    assert order == [("start", 1), ("wait", 0), ("start", 0)]
+    assert [d for *_, d in exp.status()] == [4, 4]
+    with pytest.raises(RunBusyError):
+        held_again = open_or_create(held, spec.settings("random", 0))
+        held_again.lock()
+        other = open_or_create(held, spec.settings("random", 0))
+        try:
+            other.lock()
+        finally:
+            other.close()
+            held_again.close()

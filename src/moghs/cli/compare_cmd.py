@@ -119,8 +119,14 @@ def run_compare_cmd(args) -> int:
         bars.append(bar)
         return bar
 
+    def on_wait(algo, seed, path):
+        for b in bars:
+            b.close()
+        bars.clear()
+        print(f"waiting for {path}: another process is running it", file=sys.stderr)
+
     try:
-        exp.run(on_start)
+        exp.run(on_start, on_wait)
     except KeyboardInterrupt:
         for b in bars:
             b.close()

@@ -96,6 +96,8 @@ def run_demo_cmd(args) -> int:
         return 130
     except SearchError as exc:
         raise UserError(f"{store.path}: {exc}") from None
+    except RunError as exc:  # another process is running the demo's run
+        raise UserError(str(exc)) from None
     finally:
         bar.close()
         store.close()

@@ -106,6 +106,7 @@ def run_resume_cmd(args) -> int:
 
 def _drive(store, settings, quiet: bool) -> int:
     from moghs.experiments.runs import drive
+    from moghs.experiments.store import RunError
     from moghs.search import SearchError
     bar = ProgressBar(settings.episodes, store.episodes_done(), quiet)
     interrupted = False
@@ -116,6 +117,8 @@ def _drive(store, settings, quiet: bool) -> int:
         archive = None
     except SearchError as exc:
         raise UserError(f"{store.path}: {exc}") from None
+    except RunError as exc:  # another process is running it
+        raise UserError(str(exc)) from None
     finally:
         bar.close()
     designs, pareto = store.path / "designs.csv", store.path / "pareto.csv"

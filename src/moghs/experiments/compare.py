@@ -24,7 +24,7 @@ from moghs.search import SearchSettings
 
 from . import metrics as M
 from .runs import RunSummary, drive, front_after_each, open_or_create, read_run
-from .store import RunError
+from .store import RunBusyError, RunError
 
 SPEC_NAME = "compare.json"
 METRIC_NAMES = ("hv", "gd", "igd", "igd_plus")
@@ -154,23 +154,42 @@ class Experiment:
             out.append((algo, seed, path, done))
         return out
 
-    def run(self, on_start: Callable[[int, int, str, int, int], Callable | None] | None = None) -> None:
+    def run(self, on_start: Callable[[int, int, str, int, int], Callable | None] | None = None,
+            on_wait: Callable[[str, int, str], None] | None = None) -> None:
         """Run or continue every planned run in turn; finished runs are skipped.
 
         ``on_start(k, n, algo, seed, done)`` is called before each run and may
-        return a progress callback for it.
+        return a progress callback for it. Runs that another process holds are
+        skipped at first and waited for at the end (``on_wait`` says which).
         """
         plan = self.spec.planned()
+        busy = []
         for k, (algo, seed) in enumerate(plan):
-            settings = self.spec.settings(algo, seed)
-            store = open_or_create(self.run_dir(algo, seed), settings)
+            if not self._run_one(k, len(plan), algo, seed, on_start, wait=False):
+                busy.append((k, algo, seed))
+        # Runs another process holds (a second `moghs compare --resume` on the same
+        # experiment): wait for each, then finish it here if that process stopped early.
+        for k, algo, seed in busy:
+            if on_wait is not None:
+                on_wait(algo, seed, str(self.run_dir(algo, seed)))
+            self._run_one(k, len(plan), algo, seed, on_start, wait=True)
+
+    def _run_one(self, k, n, algo, seed, on_start, wait: bool) -> bool:
+        """Drive one run to its budget; False if another process holds it (and not ``wait``)."""
+        settings = self.spec.settings(algo, seed)
+        store = open_or_create(self.run_dir(algo, seed), settings)
+        try:
             try:
-                done = store.episodes_done()
-                progress = on_start(k, len(plan), algo, seed, done) if on_start else None
-                if done < settings.episodes:
-                    drive(store, settings, progress)
-            finally:
-                store.close()
+                store.lock(wait=wait)
+            except RunBusyError:
+                return False
+            done = store.episodes_done()
+            progress = on_start(k, n, algo, seed, done) if on_start else None
+            if done < settings.episodes:
+                drive(store, settings, progress)
+            return True
+        finally:
+            store.close()
 
     # -- results -------------------------------------------------------------
     def summaries(self) -> list[tuple[str, int, RunSummary]]:

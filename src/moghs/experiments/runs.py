@@ -55,7 +55,9 @@ def drive(store: RunStore, settings: SearchSettings,
     """Run or continue the search to its budget, then export designs.csv and pareto.csv.
 
     A KeyboardInterrupt propagates after the exports, so what was done is on disk.
+    Raises :class:`RunBusyError` when another process is driving the run.
     """
+    store.lock()
     algo, evaluator = build(settings)
     try:
         return run_search(algo, evaluator, store, checkpoint_every=settings.checkpoint_every,

@@ -47,12 +47,20 @@ class RunError(ValueError):
     """A directory that is not a run, or one this version cannot read."""
 
 
+class RunBusyError(RunError):
+    """Another process is driving this run right now."""
+
+
+LOCK_NAME = "run.lock"
+
+
 class RunStore:
     """A run directory. Create with :meth:`create`, reopen with :meth:`open`."""
 
     def __init__(self, path: Path, conn: sqlite3.Connection):
         self.path = path
         self.conn = conn
+        self._lock = None
 
     # -- lifecycle ---------------------------------------------------------
     @classmethod
@@ -96,8 +104,37 @@ class RunStore:
         conn.execute("PRAGMA synchronous=NORMAL")
         return conn
 
+    def lock(self, wait: bool = False) -> None:
+        """Claim the run for this process (an advisory ``flock`` on ``run.lock``).
+
+        Two processes appending episodes to one run would corrupt it; with the
+        lock, several ``moghs compare --resume`` processes can share one
+        experiment, each taking the runs nobody else holds. The lock goes with
+        the process, so a killed run is free to resume at once.
+        """
+        import fcntl
+        import os
+        if self._lock is not None:
+            return
+        f = open(self.path / LOCK_NAME, "a+")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+        except BlockingIOError:
+            f.seek(0)
+            holder = f.read().strip() or "?"
+            f.close()
+            raise RunBusyError(f"{self.path} is being run by another process (pid {holder})") from None
+        f.seek(0)
+        f.truncate()
+        f.write(str(os.getpid()))
+        f.flush()
+        self._lock = f
+
     def close(self) -> None:
         self.conn.close()
+        if self._lock is not None:
+            self._lock.close()
+            self._lock = None
 
     # -- metadata ----------------------------------------------------------
     @property
