@@ -358,3 +358,35 @@ def test_sigkill_at_random_moments_then_resume_loses_and_repeats_nothing(tmp_pat
     assert got == want, "the interrupted run diverged from the uninterrupted one"
     assert db_rows(run_dir, "SELECT design_key, rules, rewards FROM pareto ORDER BY design_key") == \
         db_rows(ref_dir, "SELECT design_key, rules, rewards FROM pareto ORDER BY design_key")
+
+
+def test_sigterm_stops_a_search_cleanly_and_it_resumes(tmp_path):
+    """SIGTERM (kill, batch schedulers) ends a search like Ctrl-C: exit 130, a resume hint."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "moghs.cli.main", "search", "--algo", "random", "--mock",
+           "--tasks", "mock_a,mock_b", "--episodes", "100000", "--out", str(out), "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 60
+        while time.time() < deadline and not (out / "designs.csv").exists():
+            db = out / "run.sqlite"
+            if db.exists():
+                import sqlite3
+                try:
+                    n = sqlite3.connect(db, timeout=5).execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
+                except sqlite3.OperationalError:
+                    n = 0
+                if n >= 3:
+                    break
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert f"moghs resume {out}" in err
+    assert (out / "designs.csv").exists()

@@ -7,7 +7,9 @@ print one line to stderr and exit with code 2; tracebacks are for bugs only.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 
 from . import (compare_cmd, design_cmd, evaluate_cmd, grammar_cmd, render_cmd, report_cmd,
                search_cmd)
@@ -31,9 +33,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _stop_on_sigterm(signum, frame):
+    # Schedulers and `kill` send SIGTERM: stop like Ctrl-C, so a search commits what it
+    # has, writes its CSV files and says how to resume.
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _stop_on_sigterm)
     from moghs.grammar import GrammarError
     from moghs.robot import RobotBuildError
     try:
