@@ -30,7 +30,6 @@ class Grammar:
         self.name = name
         self.source = source
         labels = {n.attrs.require_label for r in self.rules for n in r.lhs.nodes}
-        self._signatures = [_lhs_signature(r) for r in self.rules]
         # The heuristic's one-hot label vocabulary (spec grammar.md §6).
         self.label_vocabulary: tuple[str, ...] = tuple(sorted(labels | {""}))
 
@@ -60,17 +59,11 @@ class Grammar:
         """Ascending indices of the rules with at least one applicable match in g.
 
         Rules whose left sides match alike (same LHS structure, labels and
-        deleted nodes, such as the ten joint rules) are matched once.
+        deleted nodes, such as the ten joint rules) are matched once: the graph
+        memoises the first applicable match per signature, which ``try_apply``
+        then reuses.
         """
-        seen: dict[tuple, bool] = {}
-        out = []
-        for r, sig in zip(self.rules, self._signatures):
-            ok = seen.get(sig)
-            if ok is None:
-                ok = seen[sig] = first_applicable_match(r, g) is not None
-            if ok:
-                out.append(r.index)
-        return out
+        return [r.index for r in self.rules if first_applicable_match(r, g) is not None]
 
     def count_matches(self, g: Graph) -> dict[int, int]:
         """Number of applicable matches per applicable rule (diagnostics and tests)."""
@@ -113,15 +106,6 @@ class Grammar:
                                              self.applicable(graphs[-1]))
             graphs.append(out)
         return graphs
-
-
-def _lhs_signature(rule: Rule) -> tuple:
-    """Everything matching and the dangling check depend on."""
-    lhs = rule.lhs
-    common = {l for l, _ in rule.common_nodes}
-    return (tuple(n.attrs.require_label for n in lhs.nodes),
-            tuple((e.tail, e.head, e.attrs.require_label) for e in lhs.edges),
-            tuple(i in common for i in range(len(lhs.nodes))))
 
 
 def parse_grammar(text: str, source: str = "<string>", name: str = "") -> Grammar:

@@ -40,7 +40,14 @@ def _fmix(h: int) -> int:
 
 
 def _combine(seed: int, h: int) -> int:
-    return _fmix((seed ^ (h + _GOLDEN + ((seed << 6) & MASK) + (seed >> 2))) & MASK)
+    """``_fmix`` of boost's hash_combine step. The finaliser is written out here
+    rather than called: design keys make tens of millions of these calls."""
+    h = (seed ^ (h + _GOLDEN + ((seed << 6) & MASK) + (seed >> 2))) & MASK
+    h ^= h >> 33
+    h = (h * 0xFF51AFD7ED558CCD) & MASK
+    h ^= h >> 33
+    h = (h * 0xC4CEB93FE53B5CA9) & MASK
+    return h ^ (h >> 33)
 
 
 def _canonical(values: tuple) -> str:
@@ -99,28 +106,48 @@ def design_key(g: Graph) -> str:
     key = g._key
     if key is not None:
         return key
-    n = len(g.nodes)
+    nodes = g.nodes
+    n = len(nodes)
     children: list[list[tuple[int, int]]] = [[] for _ in range(n)]
     indegree = [0] * n
     for e in g.edges:
-        children[e.tail].append((attrs_hash(e.attrs), e.head))
+        attrs = e.attrs
+        ah = attrs._stable
+        if ah is None:
+            ah = attrs_hash(attrs)
+        children[e.tail].append((ah, e.head))
         indegree[e.head] += 1
     order = _topological(children, indegree)
-    if order is None:
-        value = _refined(g)
-    else:
-        h = [0] * n
-        for v in reversed(order):
-            acc = _combine(node_hash(g.nodes[v]), indegree[v])
-            for x in sorted(_combine(ah, h[c]) for ah, c in children[v]):
-                acc = _combine(acc, x)
-            h[v] = acc
-        roots = sorted(h[v] for v in range(n) if indegree[v] == 0)
-        value = _combine(0, _name_hash(g.name))
-        for r in roots:
-            value = _combine(value, r)
+    value = _refined(g) if order is None else _tree_value(g, order, children, indegree)
     key = g._key = f"{value:016x}"
     return key
+
+
+def _tree_value(g: Graph, order: list[int], children: list[list[tuple[int, int]]],
+                indegree: list[int]) -> int:
+    """The key value of an acyclic graph: subtree hashes bottom-up, then the roots."""
+    combine = _combine
+    nodes = g.nodes
+    h = [0] * len(nodes)
+    for v in reversed(order):
+        node = nodes[v]
+        nh = node._stable
+        if nh is None:
+            nh = node_hash(node)
+        acc = combine(nh, indegree[v])
+        kids = children[v]
+        if kids:
+            if len(kids) == 1:
+                ah, c = kids[0]
+                acc = combine(acc, combine(ah, h[c]))
+            else:
+                for x in sorted([combine(ah, h[c]) for ah, c in kids]):
+                    acc = combine(acc, x)
+        h[v] = acc
+    value = _combine(0, _name_hash(g.name))
+    for r in sorted([h[v] for v in range(len(nodes)) if indegree[v] == 0]):
+        value = combine(value, r)
+    return value
 
 
 def _topological(children, indegree) -> list[int] | None:

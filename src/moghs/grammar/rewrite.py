@@ -14,9 +14,10 @@ from __future__ import annotations
 from typing import Iterator
 
 from .rules import Rule
-from .types import DEFAULT_NODE_ATTRS, Edge, Graph, Node, NodeAttrs
+from .types import DEFAULT_NODE_ATTRS, Edge, EdgeAttrs, Graph, Node, NodeAttrs
 
 _NODE_UPDATE_FIELDS = tuple(f for f in NodeAttrs.FIELDS)
+_MEMO_LIMIT = 4096  # updated nodes remembered per rule; derivations need a few dozen
 
 
 class _Index:
@@ -52,42 +53,118 @@ def graph_index(g: Graph) -> _Index:
     return idx
 
 
+def lhs_signature(rule: Rule) -> tuple:
+    """Everything matching and the dangling check depend on: the LHS node labels,
+    its edges (ends and labels) and which LHS nodes are common. Rules with one
+    signature (such as the ten joint rules) have the same matches in every graph."""
+    lhs = rule.lhs
+    common = {l for l, _ in rule.common_nodes}
+    return (tuple(n.attrs.require_label for n in lhs.nodes),
+            tuple((e.tail, e.head, e.attrs.require_label) for e in lhs.edges),
+            tuple(i in common for i in range(len(lhs.nodes))))
+
+
 class _Plan:
-    """Per-rule matching plan: for each LHS node, its label and edge constraints.
+    """Matching plan of one LHS signature: for each LHS node, its label and edge constraints.
 
     A constraint (k, outgoing, label) says: an edge must exist between the
     images of this node and of earlier LHS node k (k <= this node), from this
     node to k when ``outgoing``, and with that label unless it is empty.
+    Plans are shared by all rules of one signature, and a graph memoises its
+    first applicable match per plan (``Graph._matches``).
     """
 
-    __slots__ = ("labels", "constraints", "forward", "deleted", "common_lhs")
+    __slots__ = ("labels", "constraints", "forward", "deleted", "lhs_edges")
+
+    def __init__(self, signature: tuple):
+        labels, lhs_edges, is_common = signature
+        self.labels = list(labels)
+        self.lhs_edges = lhs_edges  # (tail, head, require_label) per LHS edge
+        self.constraints: list[list[tuple[int, bool, str]]] = [[] for _ in labels]
+        # edges to later LHS nodes: (this node is the tail, label); used to prune candidates
+        self.forward: list[list[tuple[bool, str]]] = [[] for _ in labels]
+        for tail, head, label in lhs_edges:
+            later = max(tail, head)
+            other = head if later == tail else tail
+            self.constraints[later].append((other, later == tail, label))
+            if other != later:
+                self.forward[other].append((other == tail, label))
+        self.deleted = [i for i, common in enumerate(is_common) if not common]
+
+
+class _Rewrite:
+    """What :func:`apply_rule` needs of one rule, precomputed once.
+
+    Output positions of RHS nodes are offsets from the number of untouched
+    nodes: common nodes first (in ``rule.common_nodes`` order), then new ones.
+    """
+
+    __slots__ = ("common", "new_nodes", "common_edges", "new_edges", "_updated")
 
     def __init__(self, rule: Rule):
-        lhs = rule.lhs
-        self.labels = [n.attrs.require_label for n in lhs.nodes]
-        self.constraints: list[list[tuple[int, bool, str]]] = [[] for _ in lhs.nodes]
-        # edges to later LHS nodes: (this node is the tail, label); used to prune candidates
-        self.forward: list[list[tuple[bool, str]]] = [[] for _ in lhs.nodes]
-        for e in lhs.edges:
-            later = max(e.tail, e.head)
-            other = e.head if later == e.tail else e.tail
-            self.constraints[later].append((other, later == e.tail, e.attrs.require_label))
-            if other != later:
-                self.forward[other].append((other == e.tail, e.attrs.require_label))
-        common = {l for l, _ in rule.common_nodes}
-        self.common_lhs = common
-        self.deleted = [i for i in range(len(lhs.nodes)) if i not in common]
+        rhs = rule.rhs
+        offset: dict[int, int] = {}
+        # (LHS node, attribute changes the rule makes to the target node's attributes)
+        self.common: list[tuple[int, tuple]] = []
+        for l, r in rule.common_nodes:
+            offset[r] = len(offset)
+            self.common.append((l, tuple(_common_changes(rhs.nodes[r].attrs).items())))
+        self.new_nodes: list[Node] = []
+        for r, node in enumerate(rhs.nodes):
+            if r not in offset:
+                offset[r] = len(offset)
+                self.new_nodes.append(node)
+        # (LHS edge, tail offset, head offset): the target edges matched by an LHS edge
+        # are re-emitted with their own attributes between the RHS edge's ends
+        self.common_edges: list[tuple[int, int, int]] = []
+        common_rhs = set()
+        for l, r in rule.common_edges:
+            re_ = rhs.edges[r]
+            common_rhs.add(r)
+            self.common_edges.append((l, offset[re_.tail], offset[re_.head]))
+        self.new_edges: list[tuple[int, int, EdgeAttrs]] = [
+            (offset[re_.tail], offset[re_.head], re_.attrs)
+            for r, re_ in enumerate(rhs.edges) if r not in common_rhs]
+        # (common entry, id of target node) -> (target node, updated node)
+        self._updated: dict[tuple[int, int], tuple[Node, Node]] = {}
+
+    def updated_node(self, k: int, target: Node) -> Node:
+        """The target node of common entry k after the rewrite, memoised per target.
+
+        Derivations rewrite the same few node objects over and over (a rule's RHS
+        nodes, earlier results of this function); reusing the result shares its
+        attribute record, and with it the record's design-key hash, which is
+        costly to compute. Nodes are immutable, so sharing is exact.
+        """
+        memo = self._updated
+        entry = memo.get((k, id(target)))
+        if entry is not None and entry[0] is target:
+            return entry[1]
+        attrs = _update_common(target.attrs, self.common[k][1])
+        node = target if attrs is target.attrs else Node(target.name, attrs)
+        if len(memo) >= _MEMO_LIMIT:
+            memo.clear()
+        memo[(k, id(target))] = (target, node)
+        return node
 
 
-_plans: dict[int, tuple[Rule, _Plan]] = {}
+_plans: dict[int, tuple[Rule, _Plan, _Rewrite]] = {}
+_plans_by_signature: dict[tuple, _Plan] = {}
+
+
+def _prepared(rule: Rule) -> tuple[Rule, _Plan, _Rewrite]:
+    entry = _plans.get(id(rule))
+    if entry is None or entry[0] is not rule:
+        sig = lhs_signature(rule)
+        plan = _plans_by_signature.get(sig)
+        if plan is None:
+            plan = _plans_by_signature[sig] = _Plan(sig)
+        entry = _plans[id(rule)] = (rule, plan, _Rewrite(rule))
+    return entry
 
 
 def _plan(rule: Rule) -> _Plan:
-    entry = _plans.get(id(rule))
-    if entry is None or entry[0] is not rule:
-        entry = (rule, _Plan(rule))
-        _plans[id(rule)] = entry
-    return entry[1]
+    return _prepared(rule)[1]
 
 
 def _edge_ok(g: Graph, idx: _Index, tail: int, head: int, label: str) -> bool:
@@ -163,12 +240,12 @@ def find_matches(rule: Rule, g: Graph) -> Iterator[tuple[int, ...]]:
 def match_edges(rule: Rule, g: Graph, match: tuple[int, ...]) -> list[list[int]]:
     """For each LHS edge, every target edge between the images that satisfies its
     require_label, in target edge order (parallel edges are all captured)."""
-    idx = graph_index(g)
+    between = graph_index(g).between
+    edges = g.edges
     out = []
-    for e in rule.lhs.edges:
-        ks = idx.between.get((match[e.tail], match[e.head]), ())
-        label = e.attrs.require_label
-        out.append([k for k in ks if not label or g.edges[k].attrs.label == label])
+    for tail, head, label in _plan(rule).lhs_edges:
+        ks = between.get((match[tail], match[head]), ())
+        out.append([k for k in ks if edges[k].attrs.label == label] if label else list(ks))
     return out
 
 
@@ -200,13 +277,26 @@ def applicable_matches(rule: Rule, g: Graph) -> Iterator[tuple[int, ...]]:
             yield m
 
 
+_UNKNOWN = object()
+
+
 def first_applicable_match(rule: Rule, g: Graph) -> tuple[int, ...] | None:
-    return next(applicable_matches(rule, g), None)
+    """The first applicable match, memoised on the graph per matching plan: the
+    search asks for it in ``applicable`` and again in ``try_apply``, and rules of
+    one signature share it (graphs are immutable, so the memo is exact)."""
+    plan = _plan(rule)
+    memo = g._matches
+    if memo is None:
+        memo = g._matches = {}
+    m = memo.get(plan, _UNKNOWN)
+    if m is _UNKNOWN:
+        m = memo[plan] = next(applicable_matches(rule, g), None)
+    return m
 
 
-def _update_common(target: NodeAttrs, rule_attrs: NodeAttrs) -> NodeAttrs:
-    """Copy the rule node's non-default attributes onto the target, then apply the
-    require_label → label rule (spec §3.4 step 2)."""
+def _common_changes(rule_attrs: NodeAttrs) -> dict:
+    """What a common node takes from the rule's RHS node: its non-default
+    attributes, then the require_label → label rule (spec §3.4 step 2)."""
     changes = {}
     for f in _NODE_UPDATE_FIELDS:
         v = getattr(rule_attrs, f)
@@ -215,47 +305,47 @@ def _update_common(target: NodeAttrs, rule_attrs: NodeAttrs) -> NodeAttrs:
     if rule_attrs.require_label:
         changes["label"] = rule_attrs.label
     changes["require_label"] = ""
-    if all(getattr(target, f) == v for f, v in changes.items()):
-        return target
-    return target.replace(**changes)
+    return changes
+
+
+def _update_common(target: NodeAttrs, changes: tuple) -> NodeAttrs:
+    """The target's attributes with the changes applied (the record itself when
+    nothing changes, so unchanged nodes stay shared)."""
+    for f, v in changes:
+        if getattr(target, f) != v:
+            return target.replace(**dict(changes))
+    return target
 
 
 def apply_rule(rule: Rule, g: Graph, match: tuple[int, ...]) -> Graph:
     """Rewrite g at an applicable match, with RoboGrammar's exact output order."""
+    rewrite = _prepared(rule)[2]
     edge_lists = match_edges(rule, g, match)
+    g_nodes = g.nodes
     matched_nodes = set(match)
     new_index: dict[int, int] = {}
     nodes: list[Node] = []
-    for j, node in enumerate(g.nodes):
+    for j, node in enumerate(g_nodes):
         if j not in matched_nodes:
             new_index[j] = len(nodes)
             nodes.append(node)
-    rhs_result: dict[int, int] = {}
-    rhs = rule.rhs
-    for l, r in rule.common_nodes:
-        target = g.nodes[match[l]]
-        attrs = _update_common(target.attrs, rhs.nodes[r].attrs)
-        rhs_result[r] = len(nodes)
+    base = len(nodes)  # RHS offsets start here
+    for k, (l, _) in enumerate(rewrite.common):
         new_index[match[l]] = len(nodes)
-        nodes.append(target if attrs is target.attrs else Node(target.name, attrs))
-    for r, node in enumerate(rhs.nodes):
-        if r not in rhs_result:
-            rhs_result[r] = len(nodes)
-            nodes.append(node)
+        nodes.append(rewrite.updated_node(k, g_nodes[match[l]]))
+    nodes.extend(rewrite.new_nodes)
 
+    g_edges = g.edges
     in_match = {k for ks in edge_lists for k in ks}
     edges: list[Edge] = []
-    for k, e in enumerate(g.edges):
+    for k, e in enumerate(g_edges):
         if k not in in_match:
-            edges.append(Edge(new_index[e.tail], new_index[e.head], e.attrs))
-    common_rhs = set()
-    for l, r in rule.common_edges:
-        re_ = rhs.edges[r]
-        common_rhs.add(r)
-        t, h = rhs_result[re_.tail], rhs_result[re_.head]
+            tail, head = new_index[e.tail], new_index[e.head]
+            # edges are immutable: one whose ends keep their positions is shared
+            edges.append(e if tail == e.tail and head == e.head else Edge(tail, head, e.attrs))
+    for l, tail, head in rewrite.common_edges:
         for k in edge_lists[l]:
-            edges.append(Edge(t, h, g.edges[k].attrs))
-    for r, re_ in enumerate(rhs.edges):
-        if r not in common_rhs:
-            edges.append(Edge(rhs_result[re_.tail], rhs_result[re_.head], re_.attrs))
+            edges.append(Edge(base + tail, base + head, g_edges[k].attrs))
+    for tail, head, attrs in rewrite.new_edges:
+        edges.append(Edge(base + tail, base + head, attrs))
     return Graph(nodes, edges)

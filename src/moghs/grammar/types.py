@@ -173,20 +173,29 @@ class Graph:
     a rule is the first one and the order of links in the robot.
     """
 
-    __slots__ = ("name", "nodes", "edges", "_index", "_key")
+    __slots__ = ("name", "nodes", "edges", "_index", "_key", "_matches")
 
     def __init__(self, nodes: tuple[Node, ...] | list[Node],
                  edges: tuple[Edge, ...] | list[Edge], name: str = ""):
         self.name = name
         self.nodes = tuple(nodes)
         self.edges = tuple(edges)
+        # per-graph memos, exact because graphs are immutable: the matching index,
+        # the design key, and the first applicable match per matching plan
         self._index = None
         self._key = None
+        self._matches = None
 
     def has_nonterminals(self) -> bool:
         """A graph is complete when every node has a shape and every edge a joint type."""
-        return (any(n.attrs.shape == LinkShape.NONE for n in self.nodes)
-                or any(e.attrs.joint_type == JointType.NONE for e in self.edges))
+        # plain loops: the search asks this of every new design
+        for n in self.nodes:
+            if n.attrs.shape == LinkShape.NONE:
+                return True
+        for e in self.edges:
+            if e.attrs.joint_type == JointType.NONE:
+                return True
+        return False
 
     @property
     def is_terminal(self) -> bool:

@@ -39,7 +39,7 @@ import numpy as np
 import torch
 
 from moghs.grammar import Grammar, design_key
-from moghs.grammar.types import Graph
+from moghs.grammar.types import Graph, JointControlMode, JointType, LinkShape
 from moghs.robot.links import Robot, build_normalized_robot
 
 NUM_BASE_FEATURES = 34  # everything before the label one-hot
@@ -68,6 +68,18 @@ DEFAULT_CACHE_SIZE = 200_000
 Encoding = tuple[np.ndarray, np.ndarray]
 
 
+def _one_hots(size: int) -> tuple[tuple[float, ...], ...]:
+    """Row k is the one-hot of k among ``size`` values (indexed by the enums' values)."""
+    return tuple(tuple(1.0 if i == k else 0.0 for i in range(size)) for k in range(size))
+
+
+_JOINT_ONE_HOT = _one_hots(len(JointType))
+_SHAPE_ONE_HOT = _one_hots(len(LinkShape))
+_MODE_ONE_HOT = _one_hots(len(JointControlMode))
+_ORIGIN = (0.0, 0.0, 0.0)
+_IDENTITY = (1.0, 0.0, 0.0, 0.0)
+
+
 def _qmul(a, b):
     aw, ax, ay, az = a
     bw, bx, by, bz = b
@@ -77,13 +89,20 @@ def _qmul(a, b):
             aw * bz + ax * by - ay * bx + az * bw)
 
 
-def _rotate(q, v):
-    """Rotate v by q, normalised first (numpy-quaternion's ``rotate_vectors``)."""
+def _unit(q):
+    """q normalised, or None for the zero quaternion (which rotates nothing)."""
     w, x, y, z = q
     n = math.sqrt(w * w + x * x + y * y + z * z)
     if n == 0.0:
+        return None
+    return (w / n, x / n, y / n, z / n)
+
+
+def _rotate_unit(u, v):
+    """Rotate v by the unit quaternion u (None: leave v as it is)."""
+    if u is None:
         return (float(v[0]), float(v[1]), float(v[2]))
-    w, x, y, z = w / n, x / n, y / n, z / n
+    w, x, y, z = u
     vx, vy, vz = v
     # t = 2 u × v ; v' = v + w t + u × t
     tx = 2.0 * (y * vz - z * vy)
@@ -92,6 +111,11 @@ def _rotate(q, v):
     return (vx + w * tx + (y * tz - z * ty),
             vy + w * ty + (z * tx - x * tz),
             vz + w * tz + (x * ty - y * tx))
+
+
+def _rotate(q, v):
+    """Rotate v by q, normalised first (numpy-quaternion's ``rotate_vectors``)."""
+    return _rotate_unit(_unit(q), v)
 
 
 class FeatureEncoder:
@@ -106,6 +130,9 @@ class FeatureEncoder:
         labels = grammar.label_vocabulary if isinstance(grammar, Grammar) else grammar
         self.labels: list[str] = list(labels)
         self._label_index = {label: i for i, label in enumerate(self.labels)}
+        one_hots = _one_hots(len(self.labels))
+        self._label_one_hot = {label: one_hots[i] for label, i in self._label_index.items()}
+        self._no_label = (0.0,) * len(self.labels)
         self.num_features: int = NUM_BASE_FEATURES + len(self.labels)
         self.cache_size = int(cache_size)
         self._cache: OrderedDict[str, Encoding] = OrderedDict()
@@ -150,48 +177,46 @@ class FeatureEncoder:
         return self.encode_robot(build_normalized_robot(graph))
 
     def encode_robot(self, robot: Robot) -> Encoding:
-        """Features of an already built (and mass-normalised) link tree."""
+        """Features of an already built (and mass-normalised) link tree.
+
+        Rows are collected as one flat list of Python floats (one-hots are
+        shared constant tuples) and converted once; the search encodes every
+        child it scores, so per-link allocations matter.
+        """
         links = robot.links
         n = len(links)
-        nl = len(self.labels)
         adj = np.zeros((n, n), dtype=np.float32)
         pos: list[tuple] = [None] * n  # type: ignore[list-item]
         rot: list[tuple] = [None] * n  # type: ignore[list-item]
-        label_index = self._label_index
-        rows = []
+        # each world rotation is normalised once, for its own axis and its children's offsets
+        unit: list[tuple | None] = [None] * n
+        label_one_hot, no_label = self._label_one_hot, self._no_label
+        flat: list[float] = []
+        extend = flat.extend
         for i, link in enumerate(links):
             p = link.parent
             q = link.joint_rot
             if p < 0:
-                pos_i = (0.0, 0.0, 0.0)
-                rot_i = (1.0, 0.0, 0.0, 0.0)
+                pos_i = _ORIGIN
+                rot_i = _IDENTITY
             else:
-                parent = links[p]
                 adj[p, i] = 1.0
                 adj[i, p] = 1.0
-                off = _rotate(rot[p], (parent.length * link.joint_pos, 0.0, 0.0))
+                off = _rotate_unit(unit[p], (links[p].length * link.joint_pos, 0.0, 0.0))
                 pp = pos[p]
                 pos_i = (pp[0] + off[0], pp[1] + off[1], pp[2] + off[2])
                 rot_i = _qmul(rot[p], (q[0], -q[1], -q[2], -q[3]))
             pos[i] = pos_i
             rot[i] = rot_i
+            unit[i] = unit_i = _unit(rot_i)
             axis = link.joint_axis
-            world_axis = _rotate(rot_i, axis)
-            joint = [0.0, 0.0, 0.0, 0.0]
-            joint[int(link.joint_type)] = 1.0
-            shape = [0.0, 0.0, 0.0]
-            shape[int(link.shape)] = 1.0
-            mode = [0.0, 0.0]
-            mode[int(link.control_mode)] = 1.0
-            label = [0.0] * nl
-            li = label_index.get(link.label)
-            if li is not None:  # unknown labels get an all-zero one-hot
-                label[li] = 1.0
-            rows.append((*joint, link.joint_pos, *q, *axis, *shape,
-                         link.length, link.radius, link.density, link.friction,
-                         link.joint_kp, link.joint_kd, link.joint_torque, *mode,
-                         *pos_i, *rot_i, *world_axis, *label))
-        x = np.array(rows, dtype=np.float32).reshape(n, self.num_features)
+            # unknown labels get an all-zero one-hot
+            extend((*_JOINT_ONE_HOT[link.joint_type], link.joint_pos, *q, *axis,
+                    *_SHAPE_ONE_HOT[link.shape], link.length, link.radius, link.density,
+                    link.friction, link.joint_kp, link.joint_kd, link.joint_torque,
+                    *_MODE_ONE_HOT[link.control_mode], *pos_i, *rot_i, *_rotate_unit(unit_i, axis),
+                    *label_one_hot.get(link.label, no_label)))
+        x = np.fromiter(flat, dtype=np.float32, count=len(flat)).reshape(n, self.num_features)
         x.setflags(write=False)
         adj.setflags(write=False)
         return x, adj

@@ -10,13 +10,13 @@ expansion; it fixes the DOF order used by every controller input.
 from __future__ import annotations
 
 import dataclasses
-from collections import deque
 
-
-from moghs.grammar.types import (Graph, JointControlMode, JointType, LinkShape, Quat, Vec3)
+from moghs.grammar.types import (EdgeAttrs, Graph, JointControlMode, JointType, LinkShape, Quat,
+                                 Vec3)
 
 BODY_RADIUS = 0.045  # body segments of the terrestrial grammar, selected for mass normalisation
 MAX_LINKS = 10_000  # the grammars never come close; more means a cycle in the graph
+_BODY_TOLERANCE = 1e-8 + 1e-5 * BODY_RADIUS  # numpy.isclose's atol + rtol * BODY_RADIUS
 
 
 class RobotBuildError(ValueError):
@@ -99,43 +99,59 @@ def find_root(g: Graph) -> int:
     return current
 
 
-def build_robot(g: Graph) -> Robot:
-    """Breadth-first link tree of a (partial or complete) design graph."""
+# The root's joint: (type, pos, rot, axis, kp, kd, torque, control mode, color, label).
+_ROOT_JOINT = (JointType.FREE, 0.0, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0, 1.0,
+               JointControlMode.POSITION, (0.0, 0.0, 0.0), "")
+
+
+def _joint(ea: EdgeAttrs, mirror: bool) -> tuple:
+    """The joint fields of a link entered through edge ``ea``, in :class:`Link` order;
+    a mirrored path reflects the rotation and the joint axis."""
+    rot, axis = ea.joint_rot, ea.joint_axis
+    if mirror:
+        rot = (rot[0], -rot[1], -rot[2], rot[3])
+        axis = (axis[0], axis[1], -axis[2])
+    return (ea.joint_type, ea.joint_pos, rot, axis, ea.joint_kp, ea.joint_kd, ea.joint_torque,
+            ea.control_mode, ea.color, ea.label)
+
+
+def link_tree(g: Graph) -> list[tuple[int, int, EdgeAttrs | None, bool]]:
+    """The breadth-first expansion behind :func:`build_robot`, without building links.
+
+    One entry per link, in link order: (graph node, parent link, attributes of the
+    incoming edge (None at the root), whether the path to it is mirrored). The
+    list doubles as the queue: entry i is expanded when link i is emitted.
+    """
     if not g.nodes:
         raise RobotBuildError("the design graph has no nodes")
-    out_edges: list[list[int]] = [[] for _ in g.nodes]
-    for k, e in enumerate(g.edges):
-        out_edges[e.tail].append(k)
-    root = find_root(g)
-    # queue entries: (node, parent link, incoming edge attrs or None for the root, mirror)
-    queue = deque([(root, -1, None, False)])
-    links: list[Link] = []
-    while queue:
-        if len(links) >= MAX_LINKS:
+    out_edges: list[list[tuple[int, EdgeAttrs]]] = [[] for _ in g.nodes]
+    for e in g.edges:
+        out_edges[e.tail].append((e.head, e.attrs))
+    tree: list[tuple[int, int, EdgeAttrs | None, bool]] = [(find_root(g), -1, None, False)]
+    append = tree.append
+    index = 0
+    while index < len(tree):
+        if index >= MAX_LINKS:
             raise RobotBuildError(f"more than {MAX_LINKS} links: the design graph has a cycle")
-        node_i, parent, ea, mirror = queue.popleft()
-        na = g.nodes[node_i].attrs
-        if ea is None:
-            joint = dict(joint_type=JointType.FREE, joint_pos=0.0, joint_rot=(1.0, 0.0, 0.0, 0.0),
-                         joint_axis=(0.0, 0.0, 0.0), joint_kp=0.0, joint_kd=0.0, joint_torque=1.0,
-                         control_mode=JointControlMode.POSITION, joint_color=(0.0, 0.0, 0.0),
-                         joint_label="")
-        else:
-            rot, axis = ea.joint_rot, ea.joint_axis
-            if mirror:
-                rot = (rot[0], -rot[1], -rot[2], rot[3])
-                axis = (axis[0], axis[1], -axis[2])
-            joint = dict(joint_type=ea.joint_type, joint_pos=ea.joint_pos, joint_rot=rot,
-                         joint_axis=axis, joint_kp=ea.joint_kp, joint_kd=ea.joint_kd,
-                         joint_torque=ea.joint_torque, control_mode=ea.control_mode,
-                         joint_color=ea.color, joint_label=ea.label)
-        index = len(links)
-        links.append(Link(index=index, parent=parent, node=node_i, mirrored=mirror,
-                          shape=na.shape, length=na.length, radius=na.radius, density=na.density,
-                          friction=na.friction, color=na.color, label=na.label, **joint))
-        for k in out_edges[node_i]:
-            e = g.edges[k]
-            queue.append((e.head, index, e.attrs, mirror != e.attrs.mirror))
+        node_i, _, _, mirror = tree[index]
+        for head, ea in out_edges[node_i]:
+            append((head, index, ea, mirror != ea.mirror))
+        index += 1
+    return tree
+
+
+def build_robot(g: Graph) -> Robot:
+    """Breadth-first link tree of a (partial or complete) design graph."""
+    nodes = g.nodes
+    links: list[Link] = []
+    for index, (node_i, parent, ea, mirror) in enumerate(link_tree(g)):
+        na = nodes[node_i].attrs
+        # positional arguments in field order: much cheaper than keywords, and this runs
+        # for every child the search scores
+        links.append(Link(index, parent, node_i,
+                          *(_ROOT_JOINT if ea is None else _joint(ea, mirror)),
+                          mirror, na.shape, na.length, na.radius, na.density, na.friction,
+                          na.color, na.label))
     return Robot(links)
 
 
@@ -148,13 +164,14 @@ def normalize_body_mass(robot: Robot) -> Robot:
     """
     # numpy.isclose's tolerances, without its per-call overhead (this runs for every
     # design the search scores)
-    body = [link for link in robot.links if abs(link.radius - BODY_RADIUS) <= 1e-8 + 1e-5 * BODY_RADIUS]
+    body = [link for link in robot.links if abs(link.radius - BODY_RADIUS) <= _BODY_TOLERANCE]
     if body:
         target_mass = body[-1].length * body[-1].density
         total_length = sum(link.length for link in body)
         if total_length > 0:
+            density = target_mass / total_length
             for link in body:
-                link.density = target_mass / total_length
+                link.density = density
     return robot
 
 
