@@ -566,3 +566,31 @@ def test_a_run_held_by_another_process_is_skipped_then_waited_for(tmp_path):
         finally:
             other.close()
             held_again.close()
+
+
+def test_equal_budget_cut_uses_only_the_first_k_episodes(finished):
+    """`upto=k`: each run's front is that of its first k evaluations; R is their union."""
+    exp, full, _, _ = finished
+    k = max(1, exp.spec.episodes // 2)
+    cut = compute_metrics(exp, upto=k)
+    assert cut["upto"] == k and cut["episodes"] == k and cut["incomplete"] == []
+    fronts = []
+    for r in cut["runs"]:
+        rows = [row for row in eval_rows(exp.root / r["run"]) if row[0] < k]
+        best: dict[str, np.ndarray] = {}
+        for _, key, _, rewards, *_ in rows:
+            v = np.array([-2.0 if x is None else x for x in json.loads(rewards)], dtype=float)
+            best[key] = np.maximum(best[key], v) if key in best else v
+        front = brute_nd(best.values())
+        assert as_set(r["front"]) == front
+        assert r["episodes_done"] == k
+        fronts.append(front)
+    assert as_set(cut["reference_front"]) == brute_nd(set().union(*fronts))
+    for r in cut["runs"]:
+        assert r["hv"] == pytest.approx(M.hypervolume(np.array(r["front"])))
+        assert r["hv"] <= next(f["hv"] for f in full["runs"] if f["run"] == r["run"]) + 1e-12
+    paths = write_results(exp, cut, plots=False)
+    assert all(p.parent == exp.root / f"upto-{k}" for p in paths)
+    assert f"{k} episodes per run (each run cut at this budget)" in (exp.root / f"upto-{k}" / "table.md").read_text()
+    with pytest.raises(ExperimentError):
+        compute_metrics(exp, upto=exp.spec.episodes + 1)

@@ -45,6 +45,9 @@ def register(sub) -> None:
     m.add_argument("experiment", metavar="DIR")
     m.add_argument("--json", action="store_true", help="print metrics.json instead of the table")
     m.add_argument("--no-plots", action="store_true", help="skip the plots")
+    m.add_argument("--upto", type=int, metavar="K",
+                   help="compare every run as it stood after K episodes (equal budgets for an "
+                        "unfinished experiment); written to DIR/upto-K/")
     m.set_defaults(func=run_metrics_cmd)
 
 
@@ -150,7 +153,7 @@ def run_metrics_cmd(args) -> int:
     from moghs.experiments.store import RunError
     try:
         exp = Experiment.open(args.experiment)
-        res = compute_metrics(exp)
+        res = compute_metrics(exp, upto=args.upto)
     except (ExperimentError, RunError) as exc:
         raise UserError(str(exc)) from None
     write_results(exp, res, plots=not args.no_plots)

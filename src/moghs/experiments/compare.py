@@ -211,10 +211,19 @@ def _stats(values: list[float]) -> dict:
     return {"n": n, "mean": mean, "std": std, "min": float(arr.min()), "max": float(arr.max())}
 
 
-def compute_metrics(exp: Experiment) -> dict:
-    """Per-run and per-algorithm metrics against the union reference front, and HV curves."""
+def compute_metrics(exp: Experiment, upto: int | None = None) -> dict:
+    """Per-run and per-algorithm metrics against the union reference front, and HV curves.
+
+    ``upto = k`` compares every run as it stood after k episodes (an equal
+    budget for an unfinished experiment); the reference front is then that
+    of the truncated runs.
+    """
     spec = exp.spec
+    if upto is not None and not 1 <= upto <= spec.episodes:
+        raise ExperimentError(f"upto must be between 1 and {spec.episodes}, got {upto}")
     summaries = exp.summaries()
+    if upto is not None:
+        summaries = [(a, s, summ.truncated(upto)) for a, s, summ in summaries]
     m = len(spec.tasks)
     if not summaries:
         raise ExperimentError(f"{exp.root}: no run has started yet")
@@ -229,7 +238,8 @@ def compute_metrics(exp: Experiment) -> dict:
         curves.setdefault(algo, {})[str(seed)] = curve
         runs.append({"algo": algo, "seed": seed, "run": str(s.path.relative_to(exp.root)),
                      "episodes_done": s.episodes_done, "complete": s.complete,
-                     "front_size": int(len(s.front)), **vals, "compute_s": s.compute_s})
+                     "front_size": int(len(s.front)), **vals, "compute_s": s.compute_s,
+                     "front": s.front.tolist()})
     summary = {}
     for algo in dict.fromkeys(r["algo"] for r in runs):
         mine = [r for r in runs if r["algo"] == algo]
@@ -244,8 +254,9 @@ def compute_metrics(exp: Experiment) -> dict:
     incomplete = [r["run"] for r in runs if not r["complete"]]
     missing = [f"{a}-s{s}" for a, s in spec.planned()
                if not any(r["algo"] == a and r["seed"] == s for r in runs)]
-    return {"combo": spec.combo, "objectives": list(spec.tasks), "episodes": spec.episodes,
-            "seeds": list(spec.seeds), "preset": spec.preset,
+    return {"combo": spec.combo, "objectives": list(spec.tasks),
+            "episodes": spec.episodes if upto is None else upto,
+            "seeds": list(spec.seeds), "preset": spec.preset, "upto": upto,
             "skipped": spec.skipped(), "reference_point": [0.0] * m,
             "reference_rule": REFERENCE_RULE, "reference_front": reference.tolist(),
             "runs": runs, "summary": summary, "best": best,
@@ -271,8 +282,9 @@ def _fmt(v: float) -> str:
 
 def table_markdown(res: dict) -> str:
     algos = list(res["summary"])
+    cut = "" if res.get("upto") is None else " (each run cut at this budget)"
     lines = [f"# {res['combo']}: {', '.join(res['objectives'])}", "",
-             f"{res['episodes']} episodes per run, seeds {', '.join(map(str, res['seeds']))}, "
+             f"{res['episodes']} episodes per run{cut}, seeds {', '.join(map(str, res['seeds']))}, "
              f"planner preset `{res['preset']}`. Reference set: {len(res['reference_front'])} "
              "designs (Pareto front of the union of all runs).", ""]
     if res["incomplete"] or res["missing"]:
@@ -302,8 +314,14 @@ def table_markdown(res: dict) -> str:
     return "\n".join(lines)
 
 
+def results_dir(exp: Experiment, res: dict) -> Path:
+    """Where a result set lives: the experiment itself, or ``upto-K/`` for an equal-budget cut."""
+    return exp.root if res.get("upto") is None else exp.root / f"upto-{res['upto']}"
+
+
 def write_results(exp: Experiment, res: dict, plots: bool = True) -> list[Path]:
-    root = exp.root
+    root = results_dir(exp, res)
+    root.mkdir(parents=True, exist_ok=True)
     out = []
     (root / "metrics.json").write_text(json.dumps(json_safe(res), indent=1, allow_nan=False) + "\n")
     out.append(root / "metrics.json")
@@ -323,21 +341,22 @@ def write_results(exp: Experiment, res: dict, plots: bool = True) -> list[Path]:
     return out
 
 
-def algorithm_fronts(exp: Experiment) -> dict[str, np.ndarray]:
+def algorithm_fronts(res: dict) -> dict[str, np.ndarray]:
     """Each algorithm's front: the non-dominated points of the union of its seeds' fronts."""
+    m = len(res["objectives"])
     per: dict[str, list[np.ndarray]] = {}
-    for algo, _, s in exp.summaries():
-        per.setdefault(algo, []).append(s.front)
+    for r in res["runs"]:
+        per.setdefault(r["algo"], []).append(np.array(r["front"], dtype=float).reshape(-1, m))
     return {a: M.reference_front(fs) for a, fs in per.items()}
 
 
 def write_plots(exp: Experiment, res: dict) -> list[Path]:
     from .plots import plot_fronts, plot_hypervolume
-    d = exp.root / "plots"
+    d = results_dir(exp, res) / "plots"
     d.mkdir(exist_ok=True)
     reference = np.array(res["reference_front"], dtype=float)
     title = f"{res['combo']}: {res['episodes']} episodes, seeds {', '.join(map(str, res['seeds']))}"
-    paths = plot_fronts(algorithm_fronts(exp), reference, res["objectives"], d / "front", title=title)
+    paths = plot_fronts(algorithm_fronts(res), reference, res["objectives"], d / "front", title=title)
     curves = {a: [np.asarray(c) for c in per_seed.values()] for a, per_seed in res["hv_curves"].items()}
     paths += plot_hypervolume(curves, d / "hypervolume", title=title,
                               ylabel="hypervolume (reference point: origin)")

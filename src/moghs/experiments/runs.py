@@ -77,10 +77,22 @@ class RunSummary:
     vectors: np.ndarray  # [episodes_done, m] reward vector of each episode, invalid = sentinel
     keys: list[str]
     compute_s: float  # design + evaluation + learning seconds over all episodes
+    episode_seconds: list[float] = dataclasses.field(default_factory=list)
+    budget: int | None = None  # episodes that count (default: the run's own budget)
 
     @property
     def complete(self) -> bool:
-        return self.episodes_done >= self.settings["episodes"]
+        return self.episodes_done >= (self.budget or self.settings["episodes"])
+
+    def truncated(self, upto: int) -> "RunSummary":
+        """The run as it stood after its first ``upto`` episodes (for equal-budget comparisons)."""
+        n = min(upto, self.episodes_done, len(self.vectors))
+        short = dataclasses.replace(self, episodes_done=n, vectors=self.vectors[:n],
+                                    keys=self.keys[:n], episode_seconds=self.episode_seconds[:n],
+                                    compute_s=float(sum(self.episode_seconds[:n])), budget=upto)
+        _, fronts = front_after_each(short, every=max(1, n))
+        short.front = fronts[-1] if fronts else np.zeros((0, self.vectors.shape[1]))
+        return short
 
 
 def invalid_reward(settings: dict) -> float:
@@ -101,11 +113,10 @@ def read_run(path: str | Path) -> RunSummary:
         if len(front):  # the front as a set: designs with equal vectors count once
             _, first = np.unique(front, axis=0, return_index=True)
             front = front[np.sort(first)]
-        infos = store.episode_infos()
-        compute = float(sum(sum(t.get(k, 0.0) for k in ("design", "evaluate", "learn"))
-                            for _, _, t in infos))
+        seconds = [sum(t.get(k, 0.0) for k in ("design", "evaluate", "learn"))
+                   for _, _, t in store.episode_infos()]
         return RunSummary(Path(path), settings, store.episodes_done(), front, vectors,
-                          [ev.key for ev in evals], compute)
+                          [ev.key for ev in evals], float(sum(seconds)), seconds)
     finally:
         store.close()
 
