@@ -23,7 +23,7 @@ import numpy as np
 from moghs.search import SearchSettings
 
 from . import metrics as M
-from .runs import RunSummary, drive, front_after_each, open_or_create, read_run
+from .runs import RunSummary, drive, hypervolume_after_each, open_or_create, read_run
 from .store import RunBusyError, RunError
 
 SPEC_NAME = "compare.json"
@@ -233,9 +233,7 @@ def compute_metrics(exp: Experiment, upto: int | None = None) -> dict:
     runs, curves = [], {}
     for algo, seed, s in summaries:
         vals = M.front_metrics(s.front, reference)
-        episodes, fronts = front_after_each(s, every=1)
-        curve = [M.hypervolume(f) if len(f) else 0.0 for f in fronts]
-        curves.setdefault(algo, {})[str(seed)] = curve
+        curves.setdefault(algo, {})[str(seed)] = hypervolume_after_each(s)
         runs.append({"algo": algo, "seed": seed, "run": str(s.path.relative_to(exp.root)),
                      "episodes_done": s.episodes_done, "complete": s.complete,
                      "front_size": int(len(s.front)), **vals, "compute_s": s.compute_s,

@@ -25,7 +25,7 @@ from typing import Callable
 import numpy as np
 
 from . import metrics as M
-from .runs import RunSummary, front_after_each, invalid_reward, read_run
+from .runs import RunSummary, hypervolume_after_each, invalid_reward, read_run
 from .store import RunError, RunStore
 
 VIDEO_EVERY = 16  # physics steps per video frame: 240 Hz / 16 = 15 frames per second of motion
@@ -231,9 +231,11 @@ def _plots(src: Source, out: Path) -> dict[str, str]:
     for label, s in src.runs:
         algo = s.settings["algo"]
         per_algo.setdefault(algo, []).append(s.front)
-        _, fronts = front_after_each(s, every=1)
-        curves.setdefault(algo, []).append(np.array([M.hypervolume(f) if len(f) else 0.0
-                                                     for f in fronts]))
+        if src.metrics is None:  # an experiment's metrics already hold the curves
+            curves.setdefault(algo, []).append(np.array(hypervolume_after_each(s)))
+    if src.metrics is not None:
+        curves = {a: [np.asarray(c) for c in per_seed.values()]
+                  for a, per_seed in src.metrics["hv_curves"].items()}
     fronts = {a: M.reference_front(fs) for a, fs in per_algo.items()}
     plot_fronts(fronts, src.reference, src.objectives, d / "front", title=src.title)
     plot_hypervolume(curves, d / "hypervolume", title=src.title,

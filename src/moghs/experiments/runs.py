@@ -136,3 +136,10 @@ def front_after_each(summary: RunSummary, every: int = 10):
             episodes.append(i + 1)
             fronts.append(archive.points(unique=True) if len(archive) else np.zeros((0, len(v))))
     return episodes, fronts
+
+
+def hypervolume_after_each(summary: RunSummary) -> list[float]:
+    """The hypervolume (origin reference) of the run's front after each episode."""
+    from .metrics import hypervolume
+    _, fronts = front_after_each(summary, every=1)
+    return [hypervolume(f) if len(f) else 0.0 for f in fronts]
