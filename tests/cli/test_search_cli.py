@@ -244,6 +244,31 @@ def test_runs_show_on_a_non_run(tmp_path, capsys):
     assert snapshot(tmp_path) == before
 
 
+def test_runs_compact(finished_run, tmp_path, capsys):
+    src, _ = finished_run
+    path = tmp_path / "copy"
+    shutil.copytree(src, path)
+    code, shown, err = run(capsys, "runs", "show", path, "--json")
+    assert code == 0, err
+    code, text, err = run(capsys, "runs", "compact", path)
+    assert code == 0, err
+    assert str(path) in text and "MB ->" in text and "(complete)" in text
+    assert db_rows(path, "SELECT COUNT(*) FROM checkpoints") == [(0,)]
+    code, again, err = run(capsys, "runs", "show", path, "--json")
+    assert code == 0, err
+    assert json.loads(again) == json.loads(shown)
+
+
+def test_runs_compact_on_a_non_run_touches_nothing(finished_run, tmp_path, capsys):
+    src, _ = finished_run
+    path = tmp_path / "copy"
+    shutil.copytree(src, path)
+    before = snapshot(path)
+    result = run(capsys, "runs", "compact", path, tmp_path / "missing")
+    assert_one_line_error(*result, "not a run directory")
+    assert snapshot(path) == before
+
+
 # ------------------------------------------------------------------ SIGKILL and resume
 
 def _count(path: Path, table: str) -> int | None:

@@ -231,3 +231,58 @@ def test_export_csv_single_objective_reward_column(tmp_path):
         assert float(row["reward"]) == float(row["reward_a"])
         assert row["opt_seed"] == row["opt_seed_a"]
     store.close()
+
+
+# ------------------------------------------------------------------ compaction
+
+def _content(store: RunStore):
+    """What metrics, reports and exports read from a run."""
+    return ([(e.episode, e.key, e.rules, e.seeds, e.outcome.rewards, e.outcome.valid)
+             for e in store.evaluations()], store.episode_infos(), sorted(store.pareto_members()))
+
+
+def test_compact_of_a_complete_run_keeps_what_metrics_read(moghs_run, tmp_path):
+    src, s, _ = moghs_run
+    path = tmp_path / "copy"
+    shutil.copytree(src, path)
+    store = RunStore.open(path)
+    want = _content(store)
+    assert store.latest_checkpoint() is not None
+    before, after = store.compact(s.episodes)
+    assert after < before
+    assert store.conn.execute("SELECT COUNT(*) FROM checkpoints").fetchone()[0] == 0
+    assert all(rec == {} for _, rec in store.episode_records(s.episodes))
+    store.close()
+    again = RunStore.open(path)
+    assert _content(again) == want
+    assert again.episodes_done() == s.episodes
+    again.close()
+
+
+@pytest.mark.parametrize("every", [1, 2])
+def test_compact_of_an_unfinished_run_still_resumes_exactly(tmp_path, every):
+    """The latest checkpoint and the records it replays survive; later records
+    (re-run on resume anyway) and history checkpoints go."""
+    s = settings("moghs", episodes=6)
+    memory = MemoryRecorder()
+    algo, evaluator = build(s)
+    run_search(algo, evaluator, memory)
+    evaluator.close()
+    store = RunStore.create(tmp_path / "r", s.to_json())
+    algo, evaluator = build(s)
+    run_search(algo, evaluator, store, stop_after=3, checkpoint_every=every)
+    evaluator.close()
+    kept = store.latest_checkpoint()[0]
+    assert kept == (2 if every == 1 else 1)
+    store.compact(s.episodes)
+    assert store.latest_checkpoint()[0] == kept
+    records = dict(store.episode_records(10))
+    assert all(records[e] != {} for e in range(kept + 1))
+    assert all(records[e] == {} for e in range(kept + 1, 3))
+    store.close()
+    store = RunStore.open(tmp_path / "r")
+    fill(store, s)
+    got = [(e.key, e.rules, e.seeds, e.outcome.rewards) for e in store.evaluations()]
+    want = [(e.key, e.rules, e.seeds, e.outcome.rewards) for e in memory.evaluations()]
+    assert got == want
+    store.close()

@@ -45,6 +45,14 @@ def register(sub) -> None:
     show.add_argument("run", metavar="RUN")
     show.add_argument("--json", action="store_true")
     show.set_defaults(func=run_show_cmd)
+    compact = rsub.add_parser(
+        "compact", help="shrink run databases to what metrics and reports read",
+        description="Drop the checkpoints and per-episode search records that only a resume "
+                    "needs. A complete run keeps its evaluations, episodes and front (metrics, "
+                    "reports and exports are unchanged); an unfinished run keeps its latest "
+                    "checkpoint, so `moghs resume` still continues it exactly.")
+    compact.add_argument("run", metavar="RUN", nargs="+", help="run directories")
+    compact.set_defaults(func=run_compact_cmd)
 
 
 def _settings_from_args(args):
@@ -140,6 +148,26 @@ def _print_front(members, tasks) -> None:
     print(f"{header}  rules")
     for key, rules, vec in sorted(members, key=lambda m: m[2], reverse=True):
         print("  ".join(f"{v:>10.4f}" for v in vec) + "  " + ", ".join(map(str, rules)))
+
+
+def run_compact_cmd(args) -> int:
+    from moghs.experiments.store import RunError, RunStore
+    stores = []
+    try:
+        for path in args.run:  # open them all first: a bad path touches nothing
+            stores.append(RunStore.open(path))
+        for store in stores:
+            total = store.settings["episodes"]
+            done = store.episodes_done()
+            before, after = store.compact(total)
+            state = "complete" if done >= total else f"unfinished, resumable from episode {done}"
+            print(f"{store.path}: {before / 1e6:.1f} MB -> {after / 1e6:.1f} MB ({state})")
+    except RunError as exc:
+        raise UserError(str(exc)) from None
+    finally:
+        for store in stores:
+            store.close()
+    return 0
 
 
 def run_show_cmd(args) -> int:

@@ -43,6 +43,11 @@ CREATE TABLE IF NOT EXISTS pareto (design_key TEXT PRIMARY KEY, rules TEXT NOT N
 """
 
 
+def _wal_size(db: Path) -> int:
+    wal = db.with_name(db.name + "-wal")
+    return wal.stat().st_size if wal.exists() else 0
+
+
 class RunError(ValueError):
     """A directory that is not a run, or one this version cannot read."""
 
@@ -212,6 +217,35 @@ class RunStore:
     def pareto_members(self) -> list[tuple[str, list[int], list[float]]]:
         return [(k, json.loads(r), json.loads(v)) for k, r, v in
                 self.conn.execute("SELECT design_key, rules, rewards FROM pareto")]
+
+    # -- archiving ---------------------------------------------------------
+    def compact(self, episodes: int) -> tuple[int, int]:
+        """Drop what only a resume needs, so a run can be kept or shared cheaply.
+
+        A run's history checkpoints and per-episode search records (DAG
+        updates) are most of its database, yet metrics, reports and exports read
+        only evaluations, episode infos and the front. A complete run (``episodes``
+        done) loses every checkpoint and record; an unfinished one keeps its
+        latest checkpoint and the records up to it, so ``moghs resume`` still
+        continues it exactly. Returns the database size in bytes before and after.
+        """
+        self.lock()
+        db = self.path / DB_NAME
+        before = db.stat().st_size + _wal_size(db)
+        done = self.episodes_done()
+        empty = zlib.compress(b"{}", 3)
+        with self.conn:
+            if done >= episodes:
+                self.conn.execute("DELETE FROM checkpoints")
+                self.conn.execute("UPDATE episodes SET record = ?", (empty,))
+            else:
+                self.conn.execute("DELETE FROM checkpoints WHERE slot != 0")
+                row = self.conn.execute("SELECT episode FROM checkpoints WHERE slot = 0").fetchone()
+                kept = -1 if row is None else row[0]
+                self.conn.execute("UPDATE episodes SET record = ? WHERE episode > ?", (empty, kept))
+        self.conn.execute("VACUUM")
+        self.conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+        return before, db.stat().st_size + _wal_size(db)
 
     # -- exports -----------------------------------------------------------
     def export_csv(self, objectives: list[str], invalid_reward: float) -> tuple[Path, Path]:
