@@ -33,6 +33,10 @@ def fill(store: RunStore, s: SearchSettings, stop_after=None):
     return algo, archive
 
 
+def _evaluated(recorder) -> list[tuple]:
+    return [(e.key, e.rules, e.seeds, e.outcome.rewards) for e in recorder.evaluations()]
+
+
 def snapshot(path: Path) -> dict[str, bytes]:
     """Every file under path with its bytes (SQLite's transient -wal/-shm files excluded)."""
     return {str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*"))
@@ -98,9 +102,7 @@ def test_store_resume_equals_memory_run(tmp_path):
     store.close()
     store = RunStore.open(tmp_path / "r")
     fill(store, s)
-    got = [(e.key, e.rules, e.seeds, e.outcome.rewards) for e in store.evaluations()]
-    want = [(e.key, e.rules, e.seeds, e.outcome.rewards) for e in memory.evaluations()]
-    assert got == want
+    assert _evaluated(store) == _evaluated(memory)
     store.close()
 
 
@@ -282,7 +284,5 @@ def test_compact_of_an_unfinished_run_still_resumes_exactly(tmp_path, every):
     store.close()
     store = RunStore.open(tmp_path / "r")
     fill(store, s)
-    got = [(e.key, e.rules, e.seeds, e.outcome.rewards) for e in store.evaluations()]
-    want = [(e.key, e.rules, e.seeds, e.outcome.rewards) for e in memory.evaluations()]
-    assert got == want
+    assert _evaluated(store) == _evaluated(memory)
     store.close()
