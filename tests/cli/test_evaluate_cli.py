@@ -101,9 +101,10 @@ def test_unknown_task_exits_2_listing_names(capsys):
     assert "Traceback" not in err
 
 
-def test_bad_set_field_exits_2_naming_the_field(capsys):
+@pytest.mark.parametrize("flag", ["--set", "--planner-set"])
+def test_bad_set_field_exits_2_naming_the_field(capsys, flag):
     code, out, err = run(capsys, "evaluate", "--task", "flat", "--rules", SINGLE_LINK,
-                         "--preset", "quick", "--set", "samplez=3")
+                         "--preset", "quick", flag, "samplez=3")
     assert code == 2 and "samplez" in err and "Traceback" not in err
 
 
