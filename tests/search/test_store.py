@@ -250,7 +250,7 @@ def test_compact_of_a_complete_run_keeps_what_metrics_read(moghs_run, tmp_path):
     store = RunStore.open(path)
     want = _content(store)
     assert store.latest_checkpoint() is not None
-    before, after = store.compact(s.episodes)
+    before, after = store.compact()
     assert after < before
     assert store.conn.execute("SELECT COUNT(*) FROM checkpoints").fetchone()[0] == 0
     assert all(rec == {} for _, rec in store.episode_records(s.episodes))
@@ -276,7 +276,7 @@ def test_compact_of_an_unfinished_run_still_resumes_exactly(tmp_path, every):
     evaluator.close()
     kept = store.latest_checkpoint()[0]
     assert kept == (2 if every == 1 else 1)
-    store.compact(s.episodes)
+    store.compact()
     assert store.latest_checkpoint()[0] == kept
     records = dict(store.episode_records(10))
     assert all(records[e] != {} for e in range(kept + 1))

@@ -159,7 +159,7 @@ def run_compact_cmd(args) -> int:
         for store in stores:
             total = store.settings["episodes"]
             done = store.episodes_done()
-            before, after = store.compact(total)
+            before, after = store.compact()
             state = "complete" if done >= total else f"unfinished, resumable from episode {done}"
             print(f"{store.path}: {before / 1e6:.1f} MB -> {after / 1e6:.1f} MB ({state})")
     except RunError as exc:

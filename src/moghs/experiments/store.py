@@ -219,23 +219,22 @@ class RunStore:
                 self.conn.execute("SELECT design_key, rules, rewards FROM pareto")]
 
     # -- archiving ---------------------------------------------------------
-    def compact(self, episodes: int) -> tuple[int, int]:
+    def compact(self) -> tuple[int, int]:
         """Drop what only a resume needs, so a run can be kept or shared cheaply.
 
         A run's history checkpoints and per-episode search records (DAG
         updates) are most of its database, yet metrics, reports and exports read
-        only evaluations, episode infos and the front. A complete run (``episodes``
-        done) loses every checkpoint and record; an unfinished one keeps its
+        only evaluations, episode infos and the front. A complete run (its whole
+        episode budget done) loses every checkpoint and record; an unfinished one keeps its
         latest checkpoint and the records up to it, so ``moghs resume`` still
         continues it exactly. Returns the database size in bytes before and after.
         """
         self.lock()
         db = self.path / DB_NAME
         before = db.stat().st_size + _wal_size(db)
-        done = self.episodes_done()
         empty = zlib.compress(b"{}", 3)
         with self.conn:
-            if done >= episodes:
+            if self.episodes_done() >= self.settings["episodes"]:
                 self.conn.execute("DELETE FROM checkpoints")
                 self.conn.execute("UPDATE episodes SET record = ?", (empty,))
             else:
