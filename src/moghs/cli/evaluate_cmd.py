@@ -31,8 +31,10 @@ def register(sub) -> None:
     add_grammar_option(p)
     p.add_argument("--seed", type=int, default=0, help="planner seed (default 0)")
     p.add_argument("--preset", default="paper", help="planner preset: paper (default) or quick")
-    p.add_argument("--set", "--planner-set", dest="overrides", action="append", metavar="FIELD=VALUE",
-                   help="override one planner setting, e.g. --set samples=32 (repeatable; --planner-set is the same, as in search and compare)")
+    p.add_argument("--set", "--planner-set", dest="overrides", action="append",
+                   metavar="FIELD=VALUE",
+                   help="override one planner setting, e.g. --set samples=32 (repeatable; "
+                        "--planner-set is the same, as in search and compare)")
     p.add_argument("--threads", type=int, default=0,
                    help="threads for the planner's rollouts, shared by the tasks (default: all cores)")
     p.add_argument("--json", action="store_true", help="print JSON")

@@ -225,9 +225,9 @@ class RunStore:
         A run's history checkpoints and per-episode search records (DAG
         updates) are most of its database, yet metrics, reports and exports read
         only evaluations, episode infos and the front. A complete run (its whole
-        episode budget done) loses every checkpoint and record; an unfinished one keeps its
-        latest checkpoint and the records up to it, so ``moghs resume`` still
-        continues it exactly. Returns the database size in bytes before and after.
+        episode budget done) loses every checkpoint and record; an unfinished one
+        keeps its latest checkpoint and the records up to it, so ``moghs resume``
+        still continues it exactly. Returns the database size in bytes before and after.
         """
         self.lock()
         db = self.path / DB_NAME
