@@ -261,6 +261,23 @@ def test_compact_of_a_complete_run_keeps_what_metrics_read(moghs_run, tmp_path):
     again.close()
 
 
+def test_compact_of_a_compact_run_leaves_its_bytes_alone(moghs_run, tmp_path):
+    """A committed, compact database must not show as modified after a second compact."""
+    src, _, _ = moghs_run
+    path = tmp_path / "copy"
+    shutil.copytree(src, path)
+    store = RunStore.open(path)
+    store.compact()
+    store.close()
+    db = path / "run.sqlite"
+    first = db.read_bytes()
+    store = RunStore.open(path)
+    before, after = store.compact()
+    store.close()
+    assert before == after
+    assert db.read_bytes() == first
+
+
 @pytest.mark.parametrize("every", [1, 2])
 def test_compact_of_an_unfinished_run_still_resumes_exactly(tmp_path, every):
     """The latest checkpoint and the records it replays survive; later records

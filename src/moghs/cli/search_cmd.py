@@ -157,10 +157,9 @@ def run_compact_cmd(args) -> int:
         for path in args.run:  # open them all first: a bad path touches nothing
             stores.append(RunStore.open(path))
         for store in stores:
-            total = store.settings["episodes"]
-            done = store.episodes_done()
             before, after = store.compact()
-            state = "complete" if done >= total else f"unfinished, resumable from episode {done}"
+            state = ("complete" if store.is_complete()
+                     else f"unfinished, resumable from episode {store.episodes_done()}")
             print(f"{store.path}: {before / 1e6:.1f} MB -> {after / 1e6:.1f} MB ({state})")
     except RunError as exc:
         raise UserError(str(exc)) from None
@@ -194,7 +193,7 @@ def run_show_cmd(args) -> int:
     print(f"run        {store.path}")
     print(f"algorithm  {settings['algo']}   tasks {','.join(settings['tasks'])}   seed {settings['seed']}"
           f"   preset {settings['preset']}   evaluator {settings['evaluator']}")
-    state = "complete" if done >= settings["episodes"] else "in progress or interrupted"
+    state = "complete" if store.is_complete() else "in progress or interrupted"
     print(f"progress   {done} / {settings['episodes']} episodes ({state})")
     print(f"time       design {secs['design']:.1f} s, evaluation {secs['evaluate']:.1f} s, "
           f"learning {secs['learn']:.1f} s")

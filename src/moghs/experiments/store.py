@@ -210,6 +210,10 @@ class RunStore:
         row = self.conn.execute("SELECT MAX(episode) FROM episodes").fetchone()
         return 0 if row[0] is None else row[0] + 1
 
+    def is_complete(self) -> bool:
+        """The run's whole episode budget is done."""
+        return self.episodes_done() >= self.settings["episodes"]
+
     def episode_infos(self) -> list[tuple[int, dict, dict]]:
         return [(e, json.loads(i), json.loads(t)) for e, i, t in
                 self.conn.execute("SELECT episode, info, timings FROM episodes ORDER BY episode")]
@@ -228,21 +232,26 @@ class RunStore:
         episode budget done) loses every checkpoint and record; an unfinished one
         keeps its latest checkpoint and the records up to it, so ``moghs resume``
         still continues it exactly. Returns the database size in bytes before and after.
+
+        A run with nothing left to drop is not rewritten (VACUUM would change its
+        bytes, so a committed, already compact database would show as modified).
         """
         self.lock()
         db = self.path / DB_NAME
         before = db.stat().st_size + _wal_size(db)
         empty = zlib.compress(b"{}", 3)
         with self.conn:
-            if self.episodes_done() >= self.settings["episodes"]:
-                self.conn.execute("DELETE FROM checkpoints")
-                self.conn.execute("UPDATE episodes SET record = ?", (empty,))
+            if self.is_complete():
+                dropped = self.conn.execute("DELETE FROM checkpoints").rowcount
+                kept = -1
             else:
-                self.conn.execute("DELETE FROM checkpoints WHERE slot != 0")
+                dropped = self.conn.execute("DELETE FROM checkpoints WHERE slot != 0").rowcount
                 row = self.conn.execute("SELECT episode FROM checkpoints WHERE slot = 0").fetchone()
                 kept = -1 if row is None else row[0]
-                self.conn.execute("UPDATE episodes SET record = ? WHERE episode > ?", (empty, kept))
-        self.conn.execute("VACUUM")
+            dropped += self.conn.execute("UPDATE episodes SET record = ? WHERE episode > ? AND record != ?",
+                                         (empty, kept, empty)).rowcount
+        if dropped:
+            self.conn.execute("VACUUM")
         self.conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
         return before, db.stat().st_size + _wal_size(db)
 
