@@ -8,12 +8,13 @@ field when wrong.
 
 from __future__ import annotations
 
+from moghs.errors import MoghsError
 import dataclasses
 import typing
 from typing import Any, Mapping
 
 
-class ConfigError(ValueError):
+class ConfigError(MoghsError, ValueError):
     """A preset or override that does not fit the configuration."""
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from moghs.errors import MoghsError
 import argparse
 import json
 import sys
@@ -10,7 +11,7 @@ import warnings
 EXIT_USAGE = 2
 
 
-class UserError(Exception):
+class UserError(MoghsError):
     """An error in what the user asked for; printed without a traceback."""
 
 

@@ -13,7 +13,9 @@ import threading
 
 from . import (compare_cmd, design_cmd, evaluate_cmd, grammar_cmd, render_cmd, report_cmd,
                search_cmd)
-from .common import EXIT_USAGE, UserError
+from moghs.errors import MoghsError
+
+from .common import EXIT_USAGE
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -44,11 +46,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _stop_on_sigterm)
-    from moghs.grammar import GrammarError
-    from moghs.robot import RobotBuildError
     try:
         return int(args.func(args) or 0)
-    except (GrammarError, RobotBuildError, UserError) as exc:
+    except MoghsError as exc:
         print(f"moghs: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except BrokenPipeError:

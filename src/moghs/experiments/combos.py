@@ -8,6 +8,7 @@ combination named after its tasks.
 
 from __future__ import annotations
 
+from moghs.errors import MoghsError
 COMBOS: dict[str, tuple[str, ...]] = {}
 
 
@@ -27,7 +28,7 @@ register_combo("wall-jump", ("wall", "jump"))
 register_combo("flat-jump-spin", ("flat", "jump", "spin"))
 
 
-class UnknownComboError(ValueError):
+class UnknownComboError(MoghsError, ValueError):
     pass
 
 

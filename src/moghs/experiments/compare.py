@@ -11,6 +11,7 @@ when every run is; :func:`compute_metrics` says which runs are incomplete.
 
 from __future__ import annotations
 
+from moghs.errors import MoghsError
 import csv
 import dataclasses
 import json
@@ -41,7 +42,7 @@ REFERENCE_RULE = (
     "over seeds.")
 
 
-class ExperimentError(ValueError):
+class ExperimentError(MoghsError, ValueError):
     """An experiment directory that cannot be created or read as asked."""
 
 

@@ -14,6 +14,7 @@ difference is flagged).
 
 from __future__ import annotations
 
+from moghs.errors import MoghsError
 import dataclasses
 import html
 import json
@@ -35,7 +36,7 @@ VIDEO_SIZE = (320, 240)
 MIN_CARDS = 6
 
 
-class ReportError(ValueError):
+class ReportError(MoghsError, ValueError):
     pass
 
 

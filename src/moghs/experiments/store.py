@@ -10,6 +10,7 @@ killed at any moment, and lets ``moghs runs show`` read a run in progress.
 
 from __future__ import annotations
 
+from moghs.errors import MoghsError
 import csv
 import json
 import sqlite3
@@ -48,7 +49,7 @@ def _wal_size(db: Path) -> int:
     return wal.stat().st_size if wal.exists() else 0
 
 
-class RunError(ValueError):
+class RunError(MoghsError, ValueError):
     """A directory that is not a run, or one this version cannot read."""
 
 

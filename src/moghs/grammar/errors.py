@@ -7,8 +7,9 @@ input names the file, line and column and what was expected.
 
 from __future__ import annotations
 
+from moghs.errors import MoghsError
 
-class GrammarError(ValueError):
+class GrammarError(MoghsError, ValueError):
     """A grammar file (or a rule sequence applied to a grammar) is not valid."""
 
     def __init__(self, message: str, source: str | None = None,

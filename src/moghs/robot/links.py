@@ -9,6 +9,7 @@ expansion; it fixes the DOF order used by every controller input.
 
 from __future__ import annotations
 
+from moghs.errors import MoghsError
 import dataclasses
 
 from moghs.grammar.types import (EdgeAttrs, Graph, JointControlMode, JointType, LinkShape, Quat,
@@ -19,7 +20,7 @@ MAX_LINKS = 10_000  # the grammars never come close; more means a cycle in the g
 _BODY_TOLERANCE = 1e-8 + 1e-5 * BODY_RADIUS  # numpy.isclose's atol + rtol * BODY_RADIUS
 
 
-class RobotBuildError(ValueError):
+class RobotBuildError(MoghsError, ValueError):
     """The design graph cannot be turned into a robot (no nodes, a cycle, a bad link)."""
 
 

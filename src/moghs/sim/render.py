@@ -21,6 +21,7 @@ of mujoco 4.0's Python bindings shape this module:
 
 from __future__ import annotations
 
+from moghs.errors import MoghsError
 import copy
 import ctypes.util
 import importlib
@@ -53,7 +54,7 @@ SHADOW_REACH = 1.5  # camera distances around the target that the sun's shadow m
 SHADOW_MAP_SIZE = 1024  # ample for that reach; MuJoCo's 4096 costs 2.3x per frame in llvmpipe
 
 
-class RenderError(RuntimeError):
+class RenderError(MoghsError, RuntimeError):
     """Rendering is impossible here, or a render was asked for in a form it cannot take."""
 
 

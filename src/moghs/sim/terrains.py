@@ -18,6 +18,7 @@ The world is y-up (§1): the caller sets gravity (0, -9.81, 0) and dt = 1/240.
 
 from __future__ import annotations
 
+from moghs.errors import MoghsError
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -137,7 +138,7 @@ class Terrain:
     heightfield: HeightfieldProp | None = None
 
 
-class UnknownTerrainError(KeyError, ValueError):
+class UnknownTerrainError(MoghsError, KeyError, ValueError):
     """A terrain name not in :data:`TERRAINS`; a KeyError for dict-like use, a ValueError for CLIs."""
 
     def __init__(self, name: str, known):

@@ -14,6 +14,7 @@ dataclass, and decorate it with :func:`register_task`::
 
 from __future__ import annotations
 
+from moghs.errors import MoghsError
 import dataclasses
 import time
 from typing import Callable, ClassVar
@@ -31,7 +32,7 @@ from moghs.sim.world import World, build_world
 KINDS = ("mpc", "passive", "design")
 
 
-class UnknownTaskError(KeyError, ValueError):
+class UnknownTaskError(MoghsError, KeyError, ValueError):
     def __init__(self, name: str):
         self.name = name
         super().__init__(name)

@@ -11,6 +11,7 @@ run resumes from a small checkpoint.
 
 from __future__ import annotations
 
+from moghs.errors import MoghsError
 import dataclasses
 import io
 from typing import Any, ClassVar
@@ -23,7 +24,7 @@ from moghs.grammar import design_key
 from ..space import DesignSpace
 
 
-class SearchError(RuntimeError):
+class SearchError(MoghsError, RuntimeError):
     """The search cannot continue (for example: no valid design is reachable)."""
 
 
@@ -111,7 +112,7 @@ def register_algorithm(name: str, description: str):
     return deco
 
 
-class UnknownAlgorithmError(KeyError, ValueError):
+class UnknownAlgorithmError(MoghsError, KeyError, ValueError):
     def __init__(self, name):
         self.name = name
         super().__init__(name)
