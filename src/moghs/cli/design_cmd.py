@@ -2,8 +2,43 @@
 
 from __future__ import annotations
 
-from .common import (UserError, add_grammar_option, add_rules_option, load_grammar_arg,
-                     print_json, rules_arg)
+from .common import UserError, add_grammar_option, add_rules_option, load_grammar_arg, print_json
+
+# The library's defaults (moghs.grammar.MAX_RULES, MAX_NODES), written out so that
+# building the parser does not import the grammar package; a test keeps them equal.
+HELP_MAX_RULES = 1000
+HELP_MAX_NODES = 5000
+
+
+def add_size_options(p) -> None:
+    """--max-rules and --max-nodes, for every command that derives a design from --rules."""
+    p.add_argument("--max-rules", type=int, default=None, metavar="N",
+                   help=f"refuse rule sequences longer than N (default {HELP_MAX_RULES})")
+    p.add_argument("--max-nodes", type=int, default=None, metavar="N",
+                   help=f"refuse designs with more than N graph nodes or edges "
+                        f"(default {HELP_MAX_NODES})")
+
+
+def size_limits(args) -> dict[str, int]:
+    """The design-size limits of a command's arguments, as keyword arguments of derive()."""
+    from moghs.grammar import MAX_NODES, MAX_RULES
+    limits = {}
+    for flag, name, default in (("--max-rules", "max_rules", MAX_RULES),
+                                ("--max-nodes", "max_nodes", MAX_NODES)):
+        value = getattr(args, name)
+        if value is None:
+            value = default
+        elif value < 1:
+            raise UserError(f"{flag} must be a whole number of at least 1, got {value}")
+        limits[name] = value
+    return limits
+
+
+def limited_rules(args) -> tuple[list[int], dict[str, int]]:
+    """--rules parsed under --max-rules, and the limits to derive it with."""
+    from moghs.grammar import parse_rule_sequence
+    limits = size_limits(args)
+    return parse_rule_sequence(args.rules, max_rules=limits["max_rules"]), limits
 
 
 def register(sub) -> None:
@@ -17,6 +52,7 @@ def register(sub) -> None:
                     "design its links, joints, spawn position and self-collision. Poses are in "
                     "RoboGrammar's frame (+y up, +x forward).")
     add_rules_option(ins)
+    add_size_options(ins)
     add_grammar_option(ins)
     ins.add_argument("--json", action="store_true", help="print JSON")
     ins.set_defaults(func=run_inspect)
@@ -27,6 +63,7 @@ def register(sub) -> None:
                     "By default the file is z-up so that `python -m mujoco.viewer --mjcf FILE` "
                     "shows it upright; --y-up keeps RoboGrammar's frame as used in simulation.")
     add_rules_option(exp)
+    add_size_options(exp)
     add_grammar_option(exp)
     exp.add_argument("-o", "--output", required=True, metavar="FILE", help="the .xml file to write")
     exp.add_argument("--y-up", action="store_true", help="keep RoboGrammar's +y-up world frame")
@@ -35,8 +72,9 @@ def register(sub) -> None:
 
 def run_inspect(args) -> int:
     from moghs.robot.inspect import inspect_design
+    rules, limits = limited_rules(args)
     grammar = load_grammar_arg(args)
-    info = inspect_design(grammar, rules_arg(args))
+    info = inspect_design(grammar, rules, **limits)
     if args.json:
         print_json(info)
         return 0
@@ -63,9 +101,9 @@ def run_inspect(args) -> int:
 
 def run_export(args) -> int:
     from moghs.robot import build_normalized_robot, export_mjcf, presimulate
+    rules, limits = limited_rules(args)
     grammar = load_grammar_arg(args)
-    rules = rules_arg(args)
-    g = grammar.derive(rules)
+    g = grammar.derive(rules, **limits)
     if not g.is_terminal:
         raise UserError(f"the design is not complete: rules still applicable: "
                         f"{grammar.applicable(g)}; only complete designs can be exported")

@@ -9,9 +9,10 @@ Typical use::
     design_key(g)                            # stable, order-invariant identity
 """
 
-from .errors import GrammarError, GrammarWarning, RuleNotApplicableError, UnknownRuleError
-from .grammar import (BUILTIN_GRAMMARS, DEFAULT_GRAMMAR, Grammar, load_grammar, parse_grammar,
-                      parse_rule_sequence)
+from .errors import (DesignTooLargeError, GrammarError, GrammarWarning, RuleNotApplicableError,
+                     UnknownRuleError)
+from .grammar import (BUILTIN_GRAMMARS, DEFAULT_GRAMMAR, MAX_NODES, MAX_RULES, Grammar, load_grammar,
+                      parse_grammar, parse_rule_sequence)
 from .key import design_key
 from .rewrite import apply_rule, applicable_matches, find_matches, first_applicable_match, is_applicable
 from .rules import Rule
@@ -19,8 +20,8 @@ from .types import (Edge, EdgeAttrs, Graph, JointControlMode, JointType, LinkSha
                     NodeAttrs, initial_graph)
 
 __all__ = [
-    "GrammarError", "GrammarWarning", "RuleNotApplicableError", "UnknownRuleError",
-    "BUILTIN_GRAMMARS", "DEFAULT_GRAMMAR", "Grammar", "load_grammar", "parse_grammar",
+    "DesignTooLargeError", "GrammarError", "GrammarWarning", "RuleNotApplicableError", "UnknownRuleError",
+    "BUILTIN_GRAMMARS", "DEFAULT_GRAMMAR", "MAX_NODES", "MAX_RULES", "Grammar", "load_grammar", "parse_grammar",
     "parse_rule_sequence", "design_key", "apply_rule", "applicable_matches", "find_matches",
     "first_applicable_match", "is_applicable", "Rule", "Edge", "EdgeAttrs", "Graph",
     "JointControlMode", "JointType", "LinkShape", "Node", "NodeAttrs", "initial_graph",

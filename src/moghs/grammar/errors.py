@@ -49,3 +49,17 @@ class RuleNotApplicableError(GrammarError):
 
 class UnknownRuleError(GrammarError):
     """A rule index outside the grammar."""
+
+
+class DesignTooLargeError(GrammarError):
+    """A rule sequence or the design it derives is over a size limit.
+
+    Derivation cost grows with the graph (every step copies and indexes it), so
+    an unbounded sequence turns a typo or a generated string into minutes and
+    gigabytes; the limits stop it before the work, and say how to raise them.
+    """
+
+    def __init__(self, message: str, limit: str, value: int):
+        self.limit = limit
+        self.value = value
+        super().__init__(message)

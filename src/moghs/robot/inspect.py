@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Sequence
 
-from moghs.grammar import Grammar, RuleNotApplicableError
+from moghs.grammar import MAX_NODES, MAX_RULES, Grammar, RuleNotApplicableError
 
 from .links import build_normalized_robot
 from .presim import presimulate, spawn_link_centres
@@ -20,17 +20,23 @@ def _clean(x: float, digits: int = 12) -> float:
     return round(float(x), digits) + 0.0
 
 
-def inspect_design(grammar: Grammar, rules: Sequence[int]) -> dict:
+def inspect_design(grammar: Grammar, rules: Sequence[int], *, max_rules: int = MAX_RULES,
+                   max_nodes: int = MAX_NODES) -> dict:
     """Derive a rule sequence and describe the result.
 
-    Raises RuleNotApplicableError (naming the step) when a rule has no match.
+    Raises RuleNotApplicableError (naming the step) when a rule has no match,
+    and DesignTooLargeError past the size limits. Each prefix's graph is
+    dropped once its applicable rules are known: holding them all made memory
+    grow with the square of the sequence length.
     """
-    graphs = grammar.derivation(rules)
-    final = graphs[-1]
+    final = grammar.initial()
+    applicable = [grammar.applicable(final)]
+    for final in grammar.iter_derivation(rules, max_rules=max_rules, max_nodes=max_nodes):
+        applicable.append(grammar.applicable(final))
     out = {
         "grammar": grammar.name,
         "rules": list(rules),
-        "applicable": [grammar.applicable(g) for g in graphs],
+        "applicable": applicable,
         "terminal": final.is_terminal,
         "node_count": len(final.nodes),
         "edge_count": len(final.edges),
