@@ -97,3 +97,64 @@ def parse_overrides(items: list[str] | None) -> dict[str, str]:
 
 def as_dict(config) -> dict:
     return dataclasses.asdict(config)
+
+
+class ParallelismWarning(UserWarning):
+    """A thread or worker count above the machine's cores was lowered to the core count."""
+
+
+def check_parallelism(name: str, n: int) -> int:
+    """The thread or worker count to use for a requested ``n`` (0 means all cores).
+
+    Negative counts are errors. Counts above ``os.cpu_count()`` are lowered to
+    it with a :class:`ParallelismWarning` rather than refused: more threads than
+    cores never runs faster, ``--threads 100000`` exhausted the process table,
+    and a setting saved on a larger machine should still run (a little
+    differently sized) when a run is resumed on a smaller one. 0 is returned
+    as 0, so that "all cores" still means the cores of the machine that runs it.
+    """
+    import os
+    import warnings
+    whole = _whole(n)
+    if whole is None:
+        raise ConfigError(f"{name} must be a whole number (0 for all cores), got {n!r}")
+    n = whole
+    if n < 0:
+        raise ConfigError(f"{name} must be 0 (all cores) or more, got {n}")
+    cores = os.cpu_count() or 1
+    if n > cores:
+        warnings.warn(f"{name} {n} is more than the {cores} cores of this machine; using {cores}",
+                      ParallelismWarning, stacklevel=2)
+        return cores
+    return n
+
+
+# numpy's SeedSequence takes any non-negative integer, torch.manual_seed no more
+# than 64 bits; the signed 64-bit range also fits every integer column and
+# int64 array a seed may end up in. The same bound as search's MAX_SEED.
+SEED_MAX = 2**63 - 1
+
+
+def check_seed(name: str, value: int) -> int:
+    """A random seed: a whole number from 0 to :data:`SEED_MAX`, returned unchanged.
+
+    Negative seeds made numpy raise deep inside the planner, and seeds past 64
+    bits overflow torch; both are the user's input, so they are refused up
+    front with the range.
+    """
+    whole = _whole(value)
+    if whole is None or not 0 <= whole <= SEED_MAX:
+        raise ConfigError(f"{name} must be a whole number from 0 to {SEED_MAX} (2**63 - 1), "
+                          f"got {value!r}")
+    return whole
+
+
+def _whole(value) -> int | None:
+    """``value`` as a Python int if it is an integer (numpy's included, bool not), else None."""
+    import operator
+    if isinstance(value, bool):
+        return None
+    try:
+        return operator.index(value)
+    except TypeError:
+        return None

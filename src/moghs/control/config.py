@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 
-from moghs.config import ConfigError, with_overrides
+from moghs.config import ConfigError, check_parallelism, with_overrides
 
 
 @dataclasses.dataclass(frozen=True)
@@ -26,17 +28,42 @@ class PlannerConfig:
     threads: int = 0
 
     def __post_init__(self):
+        # Every field is checked: a NaN kappa or a negative std was accepted before and
+        # silently made every design invalid (NaN weights), which looks like bad designs.
         for name in ("first_samples", "samples", "interval", "episode_len"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"field '{name}' must be at least 1, got {getattr(self, name)}")
-        if self.horizon is not None and self.horizon < 2:
-            raise ConfigError(f"field 'horizon' must be at least 2, got {self.horizon}")
-        if self.threads < 0:
-            raise ConfigError(f"field 'threads' must be 0 (all cores) or more, got {self.threads}")
-        if not 0 < self.gamma <= 1:
-            raise ConfigError(f"field 'gamma' must be in (0, 1], got {self.gamma}")
-        if self.kappa <= 0:
+            _whole(name, getattr(self, name), 1)
+        if self.horizon is not None:
+            _whole("horizon", self.horizon, 2)
+        kappa = _finite("kappa", self.kappa)
+        if kappa <= 0:
             raise ConfigError(f"field 'kappa' must be positive, got {self.kappa}")
+        gamma = _finite("gamma", self.gamma)
+        if not 0 < gamma <= 1:
+            raise ConfigError(f"field 'gamma' must be in (0, 1], got {self.gamma}")
+        for name in ("history_std", "warm_start_std"):
+            if _finite(name, getattr(self, name)) < 0:
+                raise ConfigError(f"field '{name}' must be 0 or more (a standard deviation), "
+                                  f"got {getattr(self, name)}")
+        if isinstance(self.threads, bool) or not isinstance(self.threads, numbers.Integral):
+            raise ConfigError(f"field 'threads' must be a whole number (0 for all cores), "
+                              f"got {self.threads!r}")
+        # above the cores: lowered with a ParallelismWarning (see check_parallelism)
+        object.__setattr__(self, "threads", check_parallelism("field 'threads'", self.threads))
+
+
+def _whole(name: str, value, least: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ConfigError(f"field '{name}' must be a whole number, got {value!r}")
+    if value < least:
+        raise ConfigError(f"field '{name}' must be at least {least}, got {value}")
+
+
+def _finite(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ConfigError(f"field '{name}' must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ConfigError(f"field '{name}' must be a finite number, got {value}")
+    return float(value)
 
 
 PRESETS: dict[str, PlannerConfig] = {
