@@ -358,3 +358,80 @@ def test_python_dash_m_moghs(tmp_path):
                           capture_output=True, text=True, timeout=60, cwd=tmp_path, env=env)
     assert proc.returncode == 0, proc.stderr
     assert len(json.loads(proc.stdout)["rules"]) == 20
+
+
+# --------------------------------------------------------------------------- design-size limits
+
+TEN_THOUSAND_RULES = ", ".join(["0"] + ["1"] * 9999)
+# one rule over the limit: without the limit these derive in a few seconds, so the
+# in-process tests below fail quickly instead of growing to gigabytes
+OVER_THE_LIMIT = ", ".join(["0"] + ["1"] * 1000)
+
+
+def test_ten_thousand_rules_end_fast_in_little_memory(tmp_path):
+    """The probe that grew to 24 GB in 8 minutes: now one line, exit 2, in seconds."""
+    import resource
+    import time
+    env = dict(os.environ)
+    env.pop("PYTHONPATH", None)
+    start = time.perf_counter()
+    # a short timeout: without the limit the child would run for minutes into gigabytes
+    proc = subprocess.run(_moghs_command() + ["design", "inspect", "--rules", TEN_THOUSAND_RULES],
+                          capture_output=True, text=True, timeout=30, cwd=tmp_path, env=env)
+    seconds = time.perf_counter() - start
+    max_rss_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss  # of any child so far
+    assert proc.returncode == 2, proc.stderr
+    line = proc.stderr.strip()
+    assert "\n" not in line and "Traceback" not in line
+    assert "max_rules=1000" in line and "--max-rules" in line
+    assert seconds < 20  # typically under 1 s; generous for a loaded machine
+    assert max_rss_kb < 1024 * 1024
+
+
+@pytest.mark.parametrize("argv", [
+    ["design", "inspect"],
+    ["design", "export", "-o", "x.xml"],
+    ["render", "-o", "x.png"],
+    ["evaluate", "--task", "design"],
+])
+def test_every_command_deriving_rules_applies_the_rule_limit(capsys, tmp_path, monkeypatch, argv):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = run_catching(capsys, *argv, "--rules", OVER_THE_LIMIT)
+    assert code == 2, err
+    assert err.startswith("moghs: error: ") and err.count("\n") == 1, err
+    assert "max_rules=1000" in err
+    code, out, err = run_catching(capsys, *argv, "--rules", "0, 7, 6, 3", "--max-rules", "3")
+    assert code == 2 and "max_rules=3" in err, err
+    code, out, err = run_catching(capsys, *argv, "--rules", RIDGED, "--max-nodes", "5")
+    assert code == 2 and "max_nodes=5" in err and "--max-nodes" in err, err
+    assert not list(tmp_path.iterdir())  # nothing written
+
+
+def test_raised_limits_let_a_longer_sequence_through(capsys):
+    seq = ", ".join(["0"] + ["1"] * 5)
+    code, _, err = run(capsys, "design", "inspect", "--rules", seq, "--max-rules", "5")
+    assert code == 2 and "max_rules=5" in err
+    code, _, err = run(capsys, "design", "inspect", "--rules", seq, "--max-nodes", "7")
+    assert code == 2 and "max_nodes=7" in err
+    info = run_json(capsys, "design", "inspect", "--rules", seq, "--max-rules", "6",
+                    "--max-nodes", "8", "--json")
+    assert info["node_count"] == 8 and not info["terminal"]
+
+
+@pytest.mark.parametrize("flag", ["--max-rules", "--max-nodes"])
+@pytest.mark.parametrize("value", ["0", "-5"])
+def test_limits_below_one_are_refused(capsys, flag, value):
+    code, _, err = run(capsys, "design", "inspect", "--rules", "0", flag, value)
+    assert code == 2 and f"{flag} must be a whole number of at least 1, got {value}" in err
+
+
+def test_help_shows_the_library_default_limits():
+    from moghs.cli import design_cmd
+    from moghs.grammar import MAX_NODES, MAX_RULES
+    assert (design_cmd.HELP_MAX_RULES, design_cmd.HELP_MAX_NODES) == (MAX_RULES, MAX_NODES)
+
+
+def test_rule_token_with_an_underscore_is_refused_by_position(capsys):
+    code, _, err = run(capsys, "design", "inspect", "--rules", "0, 1_0")
+    assert code == 2
+    assert "'1_0' at position 1 is not a rule index" in err and "\n" not in err.strip()

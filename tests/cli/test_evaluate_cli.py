@@ -208,3 +208,130 @@ def test_module_entry_point_evaluate():
     bad = subprocess.run([sys.executable, "-m", "moghs", "evaluate", "--task", "nope",
                           "--rules", SINGLE_LINK], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "known tasks" in bad.stderr
+
+
+# --------------------------------------------------------------------------- input checks
+
+
+def assert_one_line_error(capsys, *argv, match: str) -> str:
+    code, out, err = run(capsys, *argv)
+    assert code == 2, (out, err)
+    line = err.strip()
+    assert line.startswith("moghs: error: ") and "\n" not in line and "Traceback" not in line, err
+    assert match in line, line
+    return line
+
+
+@pytest.mark.parametrize("seed", ["-1", str(2**63), "99999999999999999999"])
+def test_seed_out_of_range_exits_2_with_the_range(capsys, seed):
+    assert_one_line_error(capsys, "evaluate", "--task", "flat", "--rules", BIPED, "--preset",
+                          "quick", "--seed", seed,
+                          match=f"--seed must be a whole number from 0 to {2**63 - 1} "
+                                f"(2**63 - 1), got {seed}")
+
+
+def test_largest_seed_is_accepted(capsys):
+    info = evaluate_json(capsys, "--task", "flat", "--rules", BIPED, "--seed", str(2**63 - 1),
+                         "--set", "episode_len=2", "--set", "samples=4", "--threads", "1")
+    assert info["seed"] == 2**63 - 1 and info["results"][0]["valid"]
+
+
+def test_threads_above_the_cores_are_lowered_with_a_one_line_warning(capsys):
+    code, out, err = run(capsys, "evaluate", "--task", "design", "--rules", SINGLE_LINK,
+                         "--threads", "100000")
+    assert code == 0, err
+    (line,) = err.strip().splitlines()
+    assert line.startswith("moghs: warning: --threads 100000 is more than the ")
+    assert_one_line_error(capsys, "evaluate", "--task", "design", "--rules", SINGLE_LINK,
+                          "--threads", "-1", match="--threads must be 0 (all cores) or more, got -1")
+
+
+def test_planner_thread_setting_above_the_cores_warns_in_one_line(capsys):
+    code, _, err = run(capsys, "evaluate", "--task", "design", "--rules", SINGLE_LINK,
+                       "--set", "threads=100000")
+    assert code == 0, err
+    (line,) = err.strip().splitlines()
+    assert line.startswith("moghs: warning: field 'threads' 100000 is more than the ")
+
+
+@pytest.mark.parametrize("override, field", [("kappa=nan", "kappa"), ("kappa=inf", "kappa"),
+                                             ("history_std=-1", "history_std"),
+                                             ("warm_start_std=nan", "warm_start_std"),
+                                             ("gamma=nan", "gamma")])
+def test_non_finite_or_negative_planner_settings_exit_2(capsys, override, field):
+    assert_one_line_error(capsys, "evaluate", "--task", "flat", "--rules", BIPED,
+                          "--planner-set", override, match=f"field '{field}'")
+
+
+REPLAY = ["evaluate", "--task", "flat", "--rules", BIPED, "--set", "episode_len=6",
+          "--threads", "1", "--replay"]
+
+
+def _save(path, array):
+    np.save(path, array)
+    return path
+
+
+@pytest.mark.parametrize("shape", [(0, 2), (3, 2), (100_000, 2), (6, 3), (6,), (6, 2, 1), ()])
+def test_replay_of_the_wrong_shape_exits_2_naming_file_and_expected_shape(capsys, tmp_path, shape):
+    path = _save(tmp_path / "in.npy", np.zeros(shape))
+    line = assert_one_line_error(capsys, *REPLAY, str(path), match=str(path))
+    assert f"have shape {list(shape)}; expected [6, 2]" in line
+
+
+@pytest.mark.parametrize("kind", ["empty", "garbage", "pickle", "npz", "complex", "nan", "inf",
+                                  "truncated"])
+def test_replay_of_a_bad_file_exits_2_naming_it(capsys, tmp_path, kind):
+    path = tmp_path / "in.npy"
+    if kind == "empty":
+        path.write_bytes(b"")
+    elif kind == "garbage":
+        path.write_text("not an array\n")
+    elif kind == "pickle":
+        np.save(path, np.array([{"a": 1}] * 6, dtype=object), allow_pickle=True)
+    elif kind == "npz":
+        with open(path, "wb") as f:
+            np.savez(f, inputs=np.zeros((6, 2)))
+    elif kind == "complex":
+        np.save(path, np.zeros((6, 2), dtype=complex))
+    elif kind in ("nan", "inf"):
+        a = np.zeros((6, 2))
+        a[4, 1] = float(kind)
+        np.save(path, a)
+    elif kind == "truncated":
+        np.save(path, np.zeros((6, 2)))
+        path.write_bytes(path.read_bytes()[:-8])
+    line = assert_one_line_error(capsys, *REPLAY, str(path), match=str(path))
+    if kind in ("nan", "inf"):
+        assert "at row 4, column 1; expected finite numbers" in line
+
+
+def test_replay_of_the_right_shape_still_replays(capsys, tmp_path):
+    path = _save(tmp_path / "in.npy", np.zeros((6, 2), dtype=np.float32))
+    info = evaluate_json(capsys, *REPLAY[1:], str(path))
+    (r,) = info["results"]
+    assert r["valid"] and r["physics_steps"] == 6 * 16
+
+
+def test_replay_or_save_without_a_planner_task_exits_2(capsys, tmp_path):
+    path = _save(tmp_path / "in.npy", np.zeros((6, 2)))
+    for flag in ("--replay", "--save-inputs"):
+        assert_one_line_error(capsys, "evaluate", "--task", "design,height", "--rules", BIPED,
+                              flag, str(path), match=f"{flag}: none of the tasks")
+
+
+def test_save_inputs_to_a_missing_folder_exits_2_before_planning(capsys, tmp_path, monkeypatch):
+    import moghs.tasks.evaluate
+    monkeypatch.setattr(moghs.tasks.evaluate, "evaluate_design", None)  # must not be reached
+    target = tmp_path / "no" / "such" / "in.npy"
+    assert_one_line_error(capsys, "evaluate", "--task", "flat", "--rules", BIPED, "--preset",
+                          "quick", "--save-inputs", str(target),
+                          match=f"--save-inputs: the folder {target.parent} does not exist")
+
+
+def test_save_inputs_that_cannot_be_written_exits_2(capsys, tmp_path):
+    target = tmp_path / "in.npy"
+    target.mkdir()  # a folder where the file should go
+    assert_one_line_error(capsys, "evaluate", "--task", "flat", "--rules", BIPED, "--preset",
+                          "quick", "--set", "episode_len=2", "--set", "samples=4", "--threads",
+                          "1", "--save-inputs", str(target), match="cannot write the inputs")

@@ -12,6 +12,7 @@ import pytest
 from PIL import Image
 
 from conftest import README_DESIGNS
+from moghs.cli import render_cmd
 from moghs.cli.main import build_parser, main
 from moghs.grammar import load_grammar
 from moghs.robot import build_normalized_robot
@@ -142,3 +143,37 @@ def test_errors_needing_the_design(can_render, capsys, tmp_path, dof):
                       "--inputs", str(bad), match=f"[steps, {dof}]")
     assert_user_error(capsys, "render", "--rules", FLAT, "--video", str(tmp_path / "b.gif"),
                       "--inputs", str(tmp_path / "missing.npy"), match="cannot read saved inputs")
+
+
+def test_seed_out_of_range_exits_2(capsys, tmp_path):
+    for seed in ("-1", "99999999999999999999"):
+        assert_user_error(capsys, "render", "--rules", FLAT, "--video", str(tmp_path / "v.gif"),
+                          "--preset", "quick", "--seed", seed, match="--seed must be a whole number")
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("kind", ["rows0", "rows_over", "nan", "garbage", "pickle", "npz", "empty"])
+def test_bad_saved_inputs_exit_2_before_anything_is_written(can_render, capsys, tmp_path, dof, kind):
+    bad = tmp_path / "bad.npy"
+    if kind == "rows0":
+        np.save(bad, np.zeros((0, dof)))
+    elif kind == "rows_over":
+        np.save(bad, np.zeros((render_cmd.MAX_VIDEO_STEPS + 1, dof)))
+    elif kind == "nan":
+        np.save(bad, np.full((3, dof), np.nan))
+    elif kind == "garbage":
+        bad.write_text("garbage")
+    elif kind == "pickle":
+        np.save(bad, np.array([None, 1], dtype=object), allow_pickle=True)
+    elif kind == "npz":
+        with open(bad, "wb") as f:
+            np.savez(f, a=np.zeros((3, dof)))
+    else:
+        bad.write_bytes(b"")
+    line = assert_user_error(capsys, "render", "--rules", FLAT, "--video", str(tmp_path / "v.gif"),
+                             "-o", str(tmp_path / "s.png"), "--inputs", str(bad), *SMALL,
+                             match=str(bad))
+    if kind.startswith("rows"):
+        assert f"expected [steps, {dof}]: 1 to {render_cmd.MAX_VIDEO_STEPS} rows" in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.npy"]  # no still, no video
+

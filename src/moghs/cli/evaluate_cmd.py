@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-from .common import (UserError, add_grammar_option, add_rules_option, load_grammar_arg,
-                     print_json, rules_arg)
+from .common import UserError, add_grammar_option, add_rules_option, load_grammar_arg, print_json
+from .design_cmd import add_size_options, limited_rules
 
 
 def register(sub) -> None:
@@ -28,15 +29,17 @@ def register(sub) -> None:
     p.add_argument("--task", "--tasks", dest="tasks", required=True, metavar="NAME[,NAME...]",
                    help="task names (see `moghs tasks`)")
     add_rules_option(p)
+    add_size_options(p)
     add_grammar_option(p)
-    p.add_argument("--seed", type=int, default=0, help="planner seed (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="planner seed, 0 to 2**63 - 1 (default 0)")
     p.add_argument("--preset", default="paper", help="planner preset: paper (default) or quick")
     p.add_argument("--set", "--planner-set", dest="overrides", action="append",
                    metavar="FIELD=VALUE",
                    help="override one planner setting, e.g. --set samples=32 (repeatable; "
                         "--planner-set is the same, as in search and compare)")
     p.add_argument("--threads", type=int, default=0,
-                   help="threads for the planner's rollouts, shared by the tasks (default: all cores)")
+                   help="threads for the planner's rollouts, shared by the tasks (default: all "
+                        "cores; more than the cores are lowered to the core count)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--save-inputs", metavar="FILE.npy",
                    help="save the planned inputs (several tasks: FILE.<task>.npy)")
@@ -62,10 +65,26 @@ def _per_task_path(path: str, task: str, several: bool) -> Path:
     return p.with_name(f"{p.stem}.{task}{p.suffix or '.npy'}") if several else p
 
 
+def warnings_as_lines(fn, *args):
+    """Call fn, printing each ParallelismWarning it raises as one ``moghs: warning:`` line
+    (Python's default display adds the source line and file name of the warning)."""
+    from moghs.config import ParallelismWarning
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ParallelismWarning)
+        out = fn(*args)
+    for w in caught:
+        if issubclass(w.category, ParallelismWarning):
+            print(f"moghs: warning: {w.message}", file=sys.stderr)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return out
+
+
 def run_evaluate(args) -> int:
-    from moghs.config import ConfigError, parse_overrides
+    from moghs.config import ConfigError, check_parallelism, check_seed, parse_overrides
     from moghs.control.config import planner_preset
-    from moghs.tasks import TASKS, UnknownTaskError, evaluate_design, get_task
+    from moghs.tasks import TASKS, UnknownTaskError, get_task
+    from moghs.tasks.evaluate import evaluate_design
 
     names = [n.strip() for n in args.tasks.split(",") if n.strip()]
     if not names:
@@ -75,32 +94,38 @@ def run_evaluate(args) -> int:
             raise UserError(str(UnknownTaskError(n)))
     if len(set(names)) != len(names):
         raise UserError("a task is named twice in --task")
+    check_seed("--seed", args.seed)
     try:
-        planner = planner_preset(args.preset, parse_overrides(args.overrides))
+        planner = warnings_as_lines(planner_preset, args.preset, parse_overrides(args.overrides))
     except ConfigError as exc:
         raise UserError(str(exc)) from None
-    if args.threads < 0:
-        raise UserError("--threads must be 0 (all cores) or more")
+    threads = warnings_as_lines(check_parallelism, "--threads", args.threads)
+    rules, limits = limited_rules(args)
     grammar = load_grammar_arg(args)
-    rules = rules_arg(args)
     several = len(names) > 1
+    planned = [n for n in names if get_task(n).kind == "mpc"]
+    for flag, value in (("--replay", args.replay), ("--save-inputs", args.save_inputs)):
+        if value and not planned:
+            raise UserError(f"{flag}: none of the tasks ({', '.join(names)}) is planned (kind "
+                            "mpc), so there are no planner inputs to save or replay")
+    if args.save_inputs:  # before minutes of planning, not after
+        folder = _per_task_path(args.save_inputs, planned[0], several).parent
+        if not folder.is_dir():
+            raise UserError(f"--save-inputs: the folder {folder} does not exist")
     inputs = None
-    if args.replay:
-        inputs = {}
-        for n in names:
-            if get_task(n).kind != "mpc":
-                continue
-            path = _per_task_path(args.replay, n, several)
-            try:
-                inputs[n] = np.load(path)
-            except (OSError, ValueError) as exc:
-                raise UserError(f"cannot read saved inputs {path}: {exc}") from None
+    if args.replay:  # paths: evaluate_design checks each file against the design it derives
+        inputs = {n: _per_task_path(args.replay, n, several) for n in planned}
     results = evaluate_design(rules, names, grammar, seed=args.seed, planner=planner,
-                              threads=args.threads, inputs=inputs)
+                              threads=threads, inputs=inputs, **limits)
     if args.save_inputs:
         for r in results:
             if r.inputs is not None:
-                np.save(_per_task_path(args.save_inputs, r.task, several), r.inputs)
+                path = _per_task_path(args.save_inputs, r.task, several)
+                try:
+                    np.save(path, r.inputs)
+                except OSError as exc:
+                    raise UserError(f"cannot write the inputs of task '{r.task}' to {path}: "
+                                    f"{exc.strerror or exc}") from None
     if args.json:
         print_json({"rules": rules, "seed": args.seed, "preset": args.preset,
                     "results": [r.as_dict() for r in results]})

@@ -5,11 +5,15 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import UserError, add_grammar_option, add_rules_option, load_grammar_arg, rules_arg
+from .common import UserError, add_grammar_option, add_rules_option, load_grammar_arg
+from .design_cmd import add_size_options, limited_rules
 
 DEFAULT_STILL = "design.png"
 MAX_SIZE = 4096  # pixels per side
 MAX_GIF_FPS = 50  # GIF delays are in 1/100 s and players slow anything below 2/100 s
+# Control steps a video may replay: 32 paper episodes (about 4.5 minutes of motion at
+# 16 physics steps of 1/240 s), so that a wrong file cannot make a video of hours.
+MAX_VIDEO_STEPS = 4096
 
 
 def register(sub) -> None:
@@ -22,6 +26,7 @@ def register(sub) -> None:
                     "`moghs evaluate --save-inputs`, or planned once with --seed and --preset; "
                     "a passive task (height) shows the unplanned episode.")
     add_rules_option(p)
+    add_size_options(p)
     add_grammar_option(p)
     p.add_argument("-o", "--output", metavar="FILE.png", default=None,
                    help=f"the still to write (default {DEFAULT_STILL}; with --video only if given)")
@@ -33,7 +38,8 @@ def register(sub) -> None:
                    help="write the motion as a video (.mp4 needs ffmpeg on PATH)")
     p.add_argument("--inputs", metavar="FILE.npy", default=None,
                    help="replay these saved planner inputs instead of planning")
-    p.add_argument("--seed", type=int, default=0, help="planner seed when planning (default 0)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="planner seed when planning, 0 to 2**63 - 1 (default 0)")
     p.add_argument("--preset", default="paper",
                    help="planner preset when planning: paper (default, minutes) or quick")
     p.add_argument("--width", type=int, default=640, help="image width in pixels (default 640)")
@@ -91,22 +97,11 @@ def _check_args(args) -> tuple[Path | None, Path | None]:
     return (Path(still) if still is not None else None), video
 
 
-def _inputs(args, task, robot, pre, world, planner):
+def _inputs(args, task, robot, pre, world, planner, replay):
     """The inputs to replay, and a note on where they came from."""
     import numpy as np
-    if args.inputs is not None:
-        try:
-            inputs = np.load(args.inputs)
-        except (OSError, ValueError) as exc:
-            raise UserError(f"cannot read saved inputs {args.inputs}: {exc}") from None
-        if inputs.ndim == 1 and world.dof == 1:
-            inputs = inputs[:, None]
-        if inputs.ndim != 2 or inputs.shape[1] != world.dof:
-            raise UserError(f"saved inputs {args.inputs} have shape {list(inputs.shape)}; this "
-                            f"design needs [steps, {world.dof}] (one column per joint)")
-        if not np.issubdtype(inputs.dtype, np.number):
-            raise UserError(f"saved inputs {args.inputs} are not numbers ({inputs.dtype})")
-        return inputs, f"replayed from {args.inputs}"
+    if replay is not None:
+        return replay, f"replayed from {args.inputs}"
     if task.kind == "passive":
         steps = getattr(task.config, "steps", planner.episode_len * planner.interval)
         n = max(1, steps // planner.interval)
@@ -121,15 +116,18 @@ def _inputs(args, task, robot, pre, world, planner):
 
 
 def run_render(args) -> int:
-    from moghs.config import ConfigError
+    from moghs.config import ConfigError, check_seed
     from moghs.control.config import planner_preset
     from moghs.control.trajectory import replay_states
     from moghs.robot import build_normalized_robot, presimulate
     from moghs.sim.render import (RenderError, gl_backend, render_frames, render_still,
                                   write_video)
     from moghs.sim.world import build_world
+    from moghs.tasks.evaluate import check_inputs, open_inputs
 
     still, video = _check_args(args)
+    check_seed("--seed", args.seed)
+    rules, limits = limited_rules(args)
     task = _task(args)
     if video is not None and task.kind == "design":
         raise UserError(f"task '{task.name}' is a formula of the morphology and has no motion; "
@@ -143,8 +141,10 @@ def run_render(args) -> int:
     except RenderError as exc:
         raise UserError(str(exc)) from None
 
+    saved = open_inputs(args.inputs) if args.inputs is not None else None  # before the work
+
     grammar = load_grammar_arg(args)
-    graph = grammar.derive(rules_arg(args))
+    graph = grammar.derive(rules, **limits)
     if not graph.is_terminal:
         raise UserError(f"the design is not complete: rules still applicable: "
                         f"{grammar.applicable(graph)}; only complete designs can be rendered")
@@ -158,6 +158,9 @@ def run_render(args) -> int:
     else:
         terrain = getattr(task.config, "terrain", None) if task is not None else None
         world = build_world(robot, args.terrain or terrain or "flat", presim=pre)
+    replay = None  # checked against the design before anything is drawn
+    if saved is not None:
+        replay = check_inputs(saved, world.dof, (1, MAX_VIDEO_STEPS), f"saved inputs {args.inputs}")
 
     try:
         if still is not None:
@@ -165,7 +168,7 @@ def run_render(args) -> int:
             print(f"wrote {still} ({args.width}x{args.height}, {world.terrain.name} terrain, "
                   f"{backend} rendering)")
         if video is not None:
-            inputs, note = _inputs(args, task, robot, pre, world, planner)
+            inputs, note = _inputs(args, task, robot, pre, world, planner, replay)
             rate = 1.0 / world.model.opt.timestep
             every = max(1, round(rate / args.fps))
             states = replay_states(world, inputs, planner.interval, every)

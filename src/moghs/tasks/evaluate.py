@@ -9,19 +9,95 @@ from __future__ import annotations
 
 import concurrent.futures as futures
 import multiprocessing
+import os
 import time
-from typing import Sequence
+from typing import Mapping, Sequence, Union
 
 import numpy as np
 
+from moghs.config import check_parallelism, check_seed
 from moghs.control.config import PlannerConfig
 from moghs.control.mppi import default_threads
-from moghs.grammar import Grammar, load_grammar
+from moghs.errors import MoghsError
+from moghs.grammar import MAX_NODES, MAX_RULES, Grammar, load_grammar
 from moghs.robot.links import build_normalized_robot
 from moghs.robot.presim import presimulate
 
 from . import catalog  # noqa: F401  (registers the built-in tasks)
 from .base import TaskResult, get_task
+
+
+Inputs = Union[np.ndarray, str, os.PathLike]  # an array, or the path of a .npy file
+
+
+class InputsError(MoghsError, ValueError):
+    """Saved planner inputs that cannot be replayed: the file, or its shape for this design."""
+
+
+def open_inputs(path: str | os.PathLike) -> np.ndarray:
+    """A saved-inputs ``.npy`` file, memory-mapped: the checks that need no design.
+
+    Mapped rather than read so that a huge or wrong file costs nothing before
+    its shape is checked against the design (:func:`check_inputs`); pickles are
+    refused, since a replay file is data and must not run code.
+    """
+    try:
+        arr = np.load(path, mmap_mode="r", allow_pickle=False)
+    except OSError as exc:
+        raise InputsError(f"cannot read saved inputs {path}: {exc.strerror or exc}") from None
+    except (ValueError, EOFError):
+        raise InputsError(f"saved inputs {path} are not a .npy file of numbers (expected a file "
+                          "written by `moghs evaluate --save-inputs`; pickled data is not "
+                          "loaded)") from None
+    if not isinstance(arr, np.ndarray):
+        arr.close()
+        raise InputsError(f"saved inputs {path} are an .npz archive; expected a .npy array file "
+                          "(as written by `moghs evaluate --save-inputs`)")
+    _check_dtype(arr, f"saved inputs {path}")
+    return arr
+
+
+def _check_dtype(inputs: np.ndarray, source: str) -> None:
+    # bool, complex, strings, records and objects are not controls
+    if not (np.issubdtype(inputs.dtype, np.integer) or np.issubdtype(inputs.dtype, np.floating)):
+        raise InputsError(f"{source} hold {inputs.dtype} values; expected real numbers")
+
+
+def check_inputs(inputs: np.ndarray, dof: int, steps: int | tuple[int, int],
+                 source: str) -> np.ndarray:
+    """Inputs to replay on a design with ``dof`` joints, as a float array [steps, dof].
+
+    ``steps`` is the exact number of control steps (an evaluation: the reward is
+    a mean over the episode, so a shorter or longer replay scores something
+    else, and an empty one scored NaN as valid), or an inclusive (least, most)
+    range (a video). One column per joint; a 1-D array is one joint's column.
+    Values must be finite: a NaN or infinite control is a corrupt file, not a
+    motion to score. ``source`` names the inputs in errors ("saved inputs FILE").
+    """
+    inputs = np.asarray(inputs)
+    _check_dtype(inputs, source)
+    shape = list(inputs.shape)
+    if inputs.ndim == 1 and dof == 1:
+        inputs = inputs[:, None]
+    if isinstance(steps, tuple):
+        least, most = steps
+        rows_ok = inputs.ndim == 2 and least <= inputs.shape[0] <= most
+        want = (f"[steps, {dof}]: {least} to {most} rows, one per control step, and one column "
+                f"per joint of this design")
+    else:
+        rows_ok = inputs.ndim == 2 and inputs.shape[0] == steps
+        want = (f"[{steps}, {dof}]: one row per control step of the planner's episode "
+                f"(episode_len {steps}; replay with the --preset and --set the inputs were "
+                f"planned with) and one column per joint of this design")
+    if inputs.ndim != 2 or inputs.shape[1] != dof or not rows_ok:
+        raise InputsError(f"{source} have shape {shape}; expected {want}")
+    out = np.array(inputs, dtype=float)
+    bad = ~np.isfinite(out)
+    if bad.any():
+        row, col = (int(i) for i in np.argwhere(bad)[0])
+        raise InputsError(f"{source} hold a non-finite value ({out[row, col]}) at row {row}, "
+                          f"column {col}; expected finite numbers")
+    return out
 
 
 def invalid_results(task_names: Sequence[str], reason: str, seconds: float = 0.0) -> list[TaskResult]:
@@ -37,19 +113,25 @@ def _run_one(args) -> TaskResult:
 def evaluate_design(rules: Sequence[int], task_names: Sequence[str], grammar: Grammar | None = None,
                     seed: int = 0, planner: PlannerConfig = PlannerConfig(), threads: int = 0,
                     task_overrides: dict[str, dict] | None = None,
-                    inputs: dict[str, np.ndarray] | None = None,
-                    parallel: bool = True) -> list[TaskResult]:
+                    inputs: Mapping[str, Inputs] | None = None,
+                    parallel: bool = True, *, max_rules: int = MAX_RULES,
+                    max_nodes: int = MAX_NODES) -> list[TaskResult]:
     """Evaluate a rule sequence on each task, in the order given.
 
     An incomplete or self-colliding design is invalid for every task (no
     exception: invalid designs are an ordinary outcome of a search).
-    ``inputs`` maps task names to saved planner inputs to replay instead of planning.
+    ``inputs`` maps planner task names to saved inputs to replay instead of
+    planning: arrays, or paths of ``.npy`` files (checked before any work, and
+    named in errors). ``max_rules`` and ``max_nodes`` limit the design's size.
     """
     start = time.perf_counter()
     grammar = grammar or load_grammar()
+    check_seed("seed", seed)
     for name in task_names:  # fail fast on names before any work
         get_task(name, **(task_overrides or {}).get(name, {}))
-    graph = grammar.derive(rules)
+    inputs = {n: _MappedInputs(v, open_inputs(v)) if isinstance(v, (str, os.PathLike)) else v
+              for n, v in (inputs or {}).items()}
+    graph = grammar.derive(rules, max_rules=max_rules, max_nodes=max_nodes)
     if not graph.is_terminal:
         return invalid_results(task_names, "the design is not complete (rules still applicable: "
                                f"{grammar.applicable(graph)})", time.perf_counter() - start)
@@ -64,11 +146,13 @@ def evaluate_design(rules: Sequence[int], task_names: Sequence[str], grammar: Gr
 
 def evaluate_robot(robot, pre, task_names, seed=0, planner=PlannerConfig(), threads=0,
                    task_overrides=None, inputs=None, parallel=True) -> list[TaskResult]:
+    """Score a built robot on each task; ``inputs`` as for :func:`evaluate_design`."""
+    check_seed("seed", seed)
     task_overrides = task_overrides or {}
-    inputs = inputs or {}
     kinds = {n: get_task(n, **task_overrides.get(n, {})).kind for n in task_names}
     planned = [n for n in task_names if kinds[n] == "mpc"]
-    total = default_threads(threads or planner.threads)
+    inputs = _replay_inputs(inputs or {}, robot.dof, planner.episode_len, planned)
+    total = default_threads(check_parallelism("threads", threads) or planner.threads)
     per_task = max(1, total // max(1, len(planned)))
     jobs = {n: (n, task_overrides.get(n, {}), robot, pre, seed, planner,
                 per_task if n in planned else 1, inputs.get(n)) for n in task_names}
@@ -86,3 +170,28 @@ def evaluate_robot(robot, pre, task_names, seed=0, planner=PlannerConfig(), thre
         for n in task_names:
             results[n] = _run_one(jobs[n])
     return [results[n] for n in task_names]
+
+
+class _MappedInputs:
+    """A saved-inputs file opened early (so a bad path fails before any work), checked later."""
+
+    def __init__(self, path, array: np.ndarray):
+        self.path, self.array = path, array
+
+
+def _replay_inputs(inputs: Mapping[str, Inputs], dof: int, episode_len: int,
+                   planned: Sequence[str]) -> dict[str, np.ndarray]:
+    """Every replay input checked against the robot; inputs for a task that is not
+    planned here would be ignored, so they are an error instead."""
+    out = {}
+    for name, value in inputs.items():
+        if name not in planned:
+            raise InputsError(f"inputs are given for task '{name}', which is not one of the "
+                              f"planner tasks evaluated here ({', '.join(planned) or 'none'})")
+        if isinstance(value, (str, os.PathLike)):
+            value = _MappedInputs(value, open_inputs(value))
+        if isinstance(value, _MappedInputs):
+            out[name] = check_inputs(value.array, dof, episode_len, f"saved inputs {value.path}")
+        else:
+            out[name] = check_inputs(value, dof, episode_len, f"the inputs for task '{name}'")
+    return out
