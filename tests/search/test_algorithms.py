@@ -24,6 +24,7 @@ from moghs.search import (ALGORITHMS, MemoryRecorder, SearchSettings, UnknownAlg
                           algorithm_class, build, run_search)
 from moghs.search.algorithms.dweights import DiscreteWeights
 from moghs.search.algorithms.ghs import GHS
+from moghs.search.algorithms.learning import schedules
 from moghs.search.config import DWeightsConfig, GHSConfig, MOGHSConfig
 from moghs.search.space import DesignSpace
 
@@ -414,12 +415,25 @@ def test_weighted_ghs_learns_the_weighted_sum():
             assert algo.v_hat[key] >= r
 
 
-def test_dweights_two_objectives_only():
+def test_dweights_runs_on_a_simplex_lattice_for_three_objectives():
     space = DesignSpace(load_grammar("terrestrial"))
-    with pytest.raises(ValueError, match="two objectives"):
-        DiscreteWeights(DWeightsConfig(torch_threads=1), ("a", "b", "c"), space)
-    with pytest.raises(ConfigError, match="two objectives"):
-        SearchSettings("dweights", ["a", "b", "c"], evaluator="mock").validate()
+    algo = DiscreteWeights(DWeightsConfig(torch_threads=1, episodes=42), ("a", "b", "c"), space)
+    assert len(algo.grid) == 21 and np.allclose(algo.grid.sum(axis=1), 1.0)
+    assert sum(algo.budget) == 42
+    coarse = DiscreteWeights(DWeightsConfig(torch_threads=1, episodes=12, grid_steps=2),
+                             ("a", "b", "c"), space)
+    assert coarse.grid.tolist() == [[0, 0, 1], [0, .5, .5], [0, 1, 0], [.5, 0, .5], [.5, .5, 0],
+                                    [1, 0, 0]]
+    assert coarse.budget == [2] * 6
+    with pytest.raises(ConfigError, match="2 to 6 objectives, got 1"):
+        SearchSettings("dweights", ["a"], evaluator="mock").validate()
+
+
+def test_algorithms_refuse_a_weight_they_would_ignore():
+    for algo in ("moghs", "dweights"):
+        with pytest.raises(ConfigError, match="'weight'"):
+            SearchSettings(algo, ["a", "b"], evaluator="mock",
+                           algo_overrides={"weight": "0.5,0.5"}).validate()
 
 
 def test_dweights_sub_runs_follow_the_grid_and_budget():
@@ -434,7 +448,7 @@ def test_dweights_sub_runs_follow_the_grid_and_budget():
     assert sub.config.episodes == 182
     assert sub.config.weight == pytest.approx((0.3, 0.7))
     # each sub-run's epsilon decays over its own budget (spec §5.2)
-    assert sub._schedules(181)[0] == pytest.approx(0.1 + 0.9 * np.exp(-181 / (182 * 0.3)))
+    assert schedules(sub.config, 181)[0] == pytest.approx(0.1 + 0.9 * np.exp(-181 / (182 * 0.3)))
     recorder, _ = straight_run("dweights")
     subs = [recorder.records[e]["sub_run"] for e in sorted(recorder.records)]
     assert subs == [0, 0] + list(range(1, 11))

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from moghs.search.schedule import epsilon
-from moghs.search.weights import sample_weights, split_budget, weight_grid
+from moghs.search.weights import (default_steps, lattice_size, sample_weights, split_budget,
+                                  weight_grid)
 
 # spec §2.2: N = 2000, start 1.0, end 0.1, decay 0.3, exp-decay
 EPS_TABLE = {0: 1.000, 200: 0.745, 500: 0.491, 1000: 0.270, 1500: 0.174, 1999: 0.132}
@@ -144,10 +145,20 @@ def test_weight_grid_eleven_weights():
     assert weight_grid(2, 4).shape == (5, 2)
 
 
-def test_weight_grid_only_two_objectives():
-    for m in (1, 3):
-        with pytest.raises(ValueError, match="two objectives"):
-            weight_grid(m)
+@pytest.mark.parametrize("m,steps", [(3, 5), (4, 3), (5, 2), (6, 2), (3, 1), (1, 4)])
+def test_weight_grid_is_the_simplex_lattice(m, steps):
+    grid = weight_grid(m, steps)
+    assert grid.shape == (lattice_size(m, steps), m)
+    assert np.all(grid >= 0) and np.allclose(grid.sum(axis=1), 1.0)
+    # every point is on the lattice, and no point twice
+    k = np.rint(grid * steps)
+    assert np.allclose(grid, k / steps)
+    assert len({tuple(r) for r in k}) == len(k)
+
+
+def test_default_lattice_sizes():
+    assert [default_steps(m) for m in range(2, 7)] == [10, 5, 3, 2, 2]
+    assert [lattice_size(m, default_steps(m)) for m in range(2, 7)] == [11, 21, 20, 15, 21]
 
 
 def test_split_budget_paper():

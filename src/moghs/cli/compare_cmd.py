@@ -80,12 +80,9 @@ def _experiment(args):
         if not args.combo:
             raise UserError("give --combo NAME (or --resume DIR)")
         from moghs.config import parse_overrides
-        if args.mock:
-            name, tasks = args.combo, tuple(t for t in args.combo.split(",") if t)
-            name = name.replace(",", "-")
-        else:
-            name, tasks = resolve_combo(args.combo)
-        spec = CompareSpec(combo=name, tasks=list(tasks),
+        combo = resolve_combo(args.combo, known_tasks=not args.mock)
+        name = combo.name
+        spec = CompareSpec(combo=name, tasks=list(combo.tasks),
                            algos=[a.strip() for a in args.algos.split(",") if a.strip()],
                            seeds=_seeds(args.seeds), episodes=args.episodes, preset=args.preset,
                            workers=args.workers, grammar=args.grammar or "terrestrial",

@@ -175,7 +175,7 @@ def run_show_cmd(args) -> int:
     from moghs.experiments.metrics import hypervolume
     from moghs.experiments.store import RunError, RunStore
     try:
-        store = RunStore.open(args.run)
+        store = RunStore.open(args.run, readonly=True)
     except RunError as exc:
         raise UserError(str(exc)) from None
     settings = store.settings

@@ -13,6 +13,7 @@ from typing import Callable
 import numpy as np
 
 from moghs.search import ParetoArchive, SearchSettings, build, run_search
+from moghs.search.checkpoint import CheckpointError
 
 from .store import RunError, RunStore
 
@@ -60,8 +61,11 @@ def drive(store: RunStore, settings: SearchSettings,
     store.lock()
     algo, evaluator = build(settings)
     try:
-        return run_search(algo, evaluator, store, checkpoint_every=settings.checkpoint_every,
-                          on_progress=on_progress)
+        try:
+            return run_search(algo, evaluator, store, checkpoint_every=settings.checkpoint_every,
+                              on_progress=on_progress)
+        except CheckpointError as exc:
+            raise RunError(f"{store.path}: {exc}") from None
     finally:
         evaluator.close()
         store.export_csv(settings.tasks, algo.config.invalid_reward)
@@ -100,7 +104,7 @@ def invalid_reward(settings: dict) -> float:
 
 
 def read_run(path: str | Path) -> RunSummary:
-    store = RunStore.open(path)
+    store = RunStore.open(path, readonly=True)
     try:
         settings = store.settings
         m = len(settings["tasks"])

@@ -6,13 +6,21 @@ episode record, the latest checkpoint (network, optimiser, RNG states; the
 design DAG is rebuilt from the episode records) and the Pareto archive.
 WAL journaling keeps each commit atomic and durable when the process is
 killed at any moment, and lets ``moghs runs show`` read a run in progress.
+
+Format 2 stores checkpoints as data (search/checkpoint.py), never pickles;
+format 1 runs are still read (runs show, metrics, report) but their pickled
+checkpoints are never loaded. Readers open the database read-only
+(:meth:`RunStore.open` with ``readonly=True``), so a run on a read-only mount
+or in a received archive can be inspected without writing a byte.
 """
 
 from __future__ import annotations
 
 from moghs.errors import MoghsError
+import contextlib
 import csv
 import json
+import math
 import sqlite3
 import time
 import zlib
@@ -25,7 +33,8 @@ from moghs.search.pareto import ParetoArchive
 from moghs.search.run import StoredEvaluation
 
 DB_NAME = "run.sqlite"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READABLE_FORMATS = ("1", "2")  # format 1: pickled checkpoints, never loaded
 HISTORY_EVERY = 100  # also keep the checkpoint of every 100th episode
 
 _SCHEMA = """
@@ -57,6 +66,14 @@ class RunBusyError(RunError):
     """Another process is driving this run right now."""
 
 
+class RunDamagedError(RunError):
+    """The database opened but part of it cannot be read as a run."""
+
+
+class RunWriteError(RunError):
+    """A commit failed (disk full, unwritable, ...); everything committed before it is intact."""
+
+
 LOCK_NAME = "run.lock"
 
 
@@ -67,6 +84,7 @@ class RunStore:
         self.path = path
         self.conn = conn
         self._lock = None
+        self.format_version = FORMAT_VERSION
 
     # -- lifecycle ---------------------------------------------------------
     @classmethod
@@ -76,32 +94,40 @@ class RunStore:
             raise RunError(f"{path} already holds a run; continue it with `moghs resume {path}`")
         if path.exists() and (not path.is_dir() or any(path.iterdir())):
             raise RunError(f"{path} exists and is not an empty directory; choose another --out")
-        path.mkdir(parents=True, exist_ok=True)
-        conn = cls._connect(path / DB_NAME)
-        with conn:
-            conn.executescript(_SCHEMA)
-            conn.executemany("INSERT INTO meta VALUES (?, ?)", [
-                ("format_version", str(FORMAT_VERSION)), ("moghs_version", __version__),
-                ("created", str(time.time())), ("settings", json.dumps(settings, sort_keys=True))])
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+            conn = cls._connect(path / DB_NAME)
+            with conn:
+                conn.executescript(_SCHEMA)
+                conn.executemany("INSERT INTO meta VALUES (?, ?)", [
+                    ("format_version", str(FORMAT_VERSION)), ("moghs_version", __version__),
+                    ("created", str(time.time())), ("settings", json.dumps(settings, sort_keys=True))])
+        except (sqlite3.OperationalError, OSError) as exc:
+            raise RunWriteError(f"{path}: cannot create the run there ({exc})") from None
         return cls(path, conn)
 
     @classmethod
-    def open(cls, path: str | Path) -> "RunStore":
+    def open(cls, path: str | Path, readonly: bool = False) -> "RunStore":
+        """Open a run; ``readonly`` for commands that only read (no ``-wal``/``-shm`` written)."""
         path = Path(path)
         db = path / DB_NAME
         if not db.is_file():
             raise RunError(f"{path} is not a run directory (no {DB_NAME})")
         try:
-            conn = cls._connect(db)
+            conn = cls._connect_readonly(db) if readonly else cls._connect(db)
             meta = dict(conn.execute("SELECT name, value FROM meta").fetchall())
         except sqlite3.DatabaseError as exc:
-            raise RunError(f"{db} is not a readable run database ({exc})") from None
+            hint = ("" if readonly else "; if the directory is read-only, the reading commands "
+                    "(runs show, metrics, report) still open it")
+            raise RunError(f"{db} is not a readable run database ({exc}){hint}") from None
         version = meta.get("format_version")
-        if version != str(FORMAT_VERSION):
+        if version not in READABLE_FORMATS:
             raise RunError(f"{path} was written by an incompatible version of moghs (run format "
                            f"{version}, written by moghs {meta.get('moghs_version', '?')}; this "
-                           f"moghs reads format {FORMAT_VERSION})")
-        return cls(path, conn)
+                           f"moghs reads formats {', '.join(READABLE_FORMATS)})")
+        store = cls(path, conn)
+        store.format_version = int(version)
+        return store
 
     @staticmethod
     def _connect(db: Path) -> sqlite3.Connection:
@@ -109,6 +135,46 @@ class RunStore:
         conn.execute("PRAGMA journal_mode=WAL")
         conn.execute("PRAGMA synchronous=NORMAL")
         return conn
+
+    @staticmethod
+    def _connect_readonly(db: Path) -> sqlite3.Connection:
+        """``mode=ro`` sees a run in progress; where even the ``-shm`` file cannot be made (a
+        read-only mount), ``immutable=1`` reads the file as it is."""
+        uri = db.resolve().as_uri()
+        try:
+            conn = sqlite3.connect(f"{uri}?mode=ro", uri=True, timeout=30)
+            conn.execute("SELECT count(*) FROM sqlite_master").fetchone()
+            return conn
+        except sqlite3.OperationalError:
+            return sqlite3.connect(f"{uri}?immutable=1", uri=True, timeout=30)
+
+    @contextlib.contextmanager
+    def _reading(self, what: str):
+        """Turn damage found after opening into one line that says what is wrong."""
+        try:
+            yield
+        except sqlite3.DatabaseError as exc:
+            raise RunDamagedError(f"{self.path / DB_NAME}: cannot read {what} ({exc}); the database "
+                                  "is damaged (a copy may still hold it)") from None
+        except (ValueError, TypeError, KeyError) as exc:
+            raise RunDamagedError(f"{self.path / DB_NAME}: {what} is not valid ({exc})") from None
+
+    @contextlib.contextmanager
+    def _writing(self, what: str):
+        try:
+            yield
+        except (sqlite3.OperationalError, OSError) as exc:
+            done = self._safe_episodes_done()
+            raise RunWriteError(
+                f"{self.path}: could not write {what} ({exc}). Everything committed before is "
+                f"intact ({done} episodes); free the disk or fix the permissions and "
+                f"`moghs resume {self.path}` continues exactly") from None
+
+    def _safe_episodes_done(self) -> str:
+        try:
+            return str(self.episodes_done())
+        except Exception:  # noqa: BLE001 - only for the message
+            return "?"
 
     def lock(self, wait: bool = False) -> None:
         """Claim the run for this process (an advisory ``flock`` on ``run.lock``).
@@ -145,8 +211,15 @@ class RunStore:
     # -- metadata ----------------------------------------------------------
     @property
     def settings(self) -> dict:
-        row = self.conn.execute("SELECT value FROM meta WHERE name='settings'").fetchone()
-        return json.loads(row[0])
+        with self._reading("the run's settings"):
+            row = self.conn.execute("SELECT value FROM meta WHERE name='settings'").fetchone()
+            if row is None:
+                raise ValueError("they are missing")
+            data = json.loads(row[0])
+            if not isinstance(data, dict) or not isinstance(data.get("tasks"), list) \
+                    or not isinstance(data.get("episodes"), int):
+                raise ValueError("expected an object with tasks and episodes")
+            return data
 
     def set_meta(self, name: str, value: str) -> None:
         with self.conn:
@@ -158,24 +231,31 @@ class RunStore:
 
     # -- Recorder interface --------------------------------------------------
     def evaluation(self, episode: int) -> StoredEvaluation | None:
-        row = self.conn.execute("SELECT * FROM evaluations WHERE episode=?", (episode,)).fetchone()
-        return None if row is None else self._eval(row)
+        with self._reading(f"the evaluation of episode {episode}"):
+            row = self.conn.execute("SELECT * FROM evaluations WHERE episode=?", (episode,)).fetchone()
+            return None if row is None else self._eval(row)
 
     def evaluations(self, upto: int | None = None) -> list[StoredEvaluation]:
         sql, args = "SELECT * FROM evaluations", ()
         if upto is not None:
             sql, args = sql + " WHERE episode <= ?", (upto,)
-        return [self._eval(r) for r in self.conn.execute(sql + " ORDER BY episode", args)]
+        with self._reading("the evaluations"):
+            return [self._eval(r) for r in self.conn.execute(sql + " ORDER BY episode", args)]
 
     @staticmethod
     def _eval(row) -> StoredEvaluation:
         episode, key, rules, rewards, reasons, seeds, _, seconds, steps, _ = row
-        outcome = EvalOutcome(json.loads(rewards), json.loads(reasons), seconds, steps)
+        values = json.loads(rewards)
+        if not isinstance(values, list) or not all(
+                v is None or (isinstance(v, (int, float)) and math.isfinite(v)) for v in values):
+            raise ValueError(f"episode {episode} has rewards {rewards}; expected finite numbers "
+                             "or null (invalid)")
+        outcome = EvalOutcome(values, json.loads(reasons), seconds, steps)
         return StoredEvaluation(episode, key, tuple(json.loads(rules)), tuple(json.loads(seeds)), outcome)
 
     def record_evaluation(self, episode, proposal, outcome) -> None:
         r = proposal.request
-        with self.conn:
+        with self._writing(f"the evaluation of episode {episode}"), self.conn:
             self.conn.execute("INSERT INTO evaluations VALUES (?,?,?,?,?,?,?,?,?,?)", (
                 episode, r.key, json.dumps(list(r.rules)), json.dumps(outcome.rewards),
                 json.dumps(outcome.reasons), json.dumps(list(r.seeds)), int(outcome.valid),
@@ -183,7 +263,7 @@ class RunStore:
 
     def record_episode(self, episode, info, record, timings, checkpoint, archive) -> None:
         blob = zlib.compress(json.dumps(record, separators=(",", ":")).encode(), 3)
-        with self.conn:
+        with self._writing(f"episode {episode}"), self.conn:
             self.conn.execute("INSERT OR REPLACE INTO episodes VALUES (?,?,?,?,?,?)", (
                 episode, json.dumps(info), blob, json.dumps(timings), len(archive), time.time()))
             if checkpoint is not None:
@@ -198,17 +278,27 @@ class RunStore:
                 for k, rules, v in archive.members()])
 
     def episode_records(self, upto: int) -> Iterable[tuple[int, dict]]:
-        for episode, blob in self.conn.execute(
-                "SELECT episode, record FROM episodes WHERE episode <= ? ORDER BY episode", (upto,)):
-            yield episode, json.loads(zlib.decompress(blob))
+        with self._reading("the episode records"):
+            rows = self.conn.execute(
+                "SELECT episode, record FROM episodes WHERE episode <= ? ORDER BY episode",
+                (upto,)).fetchall()
+            out = []
+            for episode, blob in rows:
+                try:
+                    out.append((episode, json.loads(zlib.decompress(blob))))
+                except zlib.error as exc:
+                    raise ValueError(f"the record of episode {episode} is corrupt ({exc})") from None
+        return out
 
     def latest_checkpoint(self) -> tuple[int, bytes] | None:
-        row = self.conn.execute("SELECT episode, state FROM checkpoints WHERE slot=0").fetchone()
-        return None if row is None else (row[0], row[1])
+        with self._reading("the checkpoint"):
+            row = self.conn.execute("SELECT episode, state FROM checkpoints WHERE slot=0").fetchone()
+        return None if row is None else (row[0], bytes(row[1]))
 
     # -- reading -----------------------------------------------------------
     def episodes_done(self) -> int:
-        row = self.conn.execute("SELECT MAX(episode) FROM episodes").fetchone()
+        with self._reading("the episodes"):
+            row = self.conn.execute("SELECT MAX(episode) FROM episodes").fetchone()
         return 0 if row[0] is None else row[0] + 1
 
     def is_complete(self) -> bool:
@@ -216,12 +306,18 @@ class RunStore:
         return self.episodes_done() >= self.settings["episodes"]
 
     def episode_infos(self) -> list[tuple[int, dict, dict]]:
-        return [(e, json.loads(i), json.loads(t)) for e, i, t in
-                self.conn.execute("SELECT episode, info, timings FROM episodes ORDER BY episode")]
+        with self._reading("the episodes"):
+            return [(e, json.loads(i), json.loads(t)) for e, i, t in
+                    self.conn.execute("SELECT episode, info, timings FROM episodes ORDER BY episode")]
 
     def pareto_members(self) -> list[tuple[str, list[int], list[float]]]:
-        return [(k, json.loads(r), json.loads(v)) for k, r, v in
-                self.conn.execute("SELECT design_key, rules, rewards FROM pareto")]
+        with self._reading("the Pareto front"):
+            out = [(k, json.loads(r), json.loads(v)) for k, r, v in
+                   self.conn.execute("SELECT design_key, rules, rewards FROM pareto")]
+            for k, _, v in out:
+                if not all(isinstance(x, (int, float)) and math.isfinite(x) for x in v):
+                    raise ValueError(f"front member {k} has rewards {v}; expected finite numbers")
+            return out
 
     # -- archiving ---------------------------------------------------------
     def compact(self) -> tuple[int, int]:
@@ -259,6 +355,10 @@ class RunStore:
     # -- exports -----------------------------------------------------------
     def export_csv(self, objectives: list[str], invalid_reward: float) -> tuple[Path, Path]:
         """designs.csv (one row per evaluation) and pareto.csv, RoboGrammar-compatible first columns."""
+        with self._writing("designs.csv and pareto.csv"):
+            return self._export_csv(objectives, invalid_reward)
+
+    def _export_csv(self, objectives, invalid_reward):
         infos = {e: i for e, i, _ in self.episode_infos()}
         designs = self.path / "designs.csv"
         with designs.open("w", newline="") as f:

@@ -11,3 +11,8 @@ __all__ = ["ALGORITHMS", "Algorithm", "SearchError", "UnknownAlgorithmError", "a
            "EvalOutcome", "EvalRequest", "Evaluator", "MockEvaluator", "TaskEvaluator",
            "ParetoArchive", "MemoryRecorder", "Progress", "ResumeError", "run_search",
            "SearchSettings", "build"]
+
+# last, so that a plugin importing moghs.search finds every name above
+from moghs.plugins import load_plugins as _load_plugins  # noqa: E402
+
+_load_plugins("moghs.algorithms")

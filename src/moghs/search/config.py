@@ -1,10 +1,29 @@
-"""Hyper-parameters of every algorithm, with the paper's values as defaults (spec search.md §2.1, §4)."""
+"""Hyper-parameters of every algorithm, with the paper's values as defaults (spec search.md §2.1, §4).
+
+Every field is checked when the config is built, so a bad ``--set`` value is
+refused before a run directory exists (a run that was created must be able to
+run and resume).
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 from moghs.config import ConfigError
+
+from .schedule import SCHEDULES
+
+MAX_SEED = 2 ** 63 - 1  # numpy's SeedSequence and torch.manual_seed both take it
+
+
+def _need(ok: bool, name: str, what: str, value) -> None:
+    if not ok:
+        raise ConfigError(f"field '{name}' must be {what}, got {value!r}")
+
+
+def _finite(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -16,10 +35,11 @@ class RandomConfig:
     invalid_reward: float = -2.0  # what an invalid or above-bound objective scores
 
     def __post_init__(self):
-        if self.episodes < 1:
-            raise ConfigError(f"field 'episodes' must be at least 1, got {self.episodes}")
-        if self.depth < 1:
-            raise ConfigError(f"field 'depth' must be at least 1, got {self.depth}")
+        _need(self.episodes >= 1, "episodes", "at least 1", self.episodes)
+        _need(0 <= self.seed <= MAX_SEED, "seed", f"between 0 and {MAX_SEED}", self.seed)
+        _need(1 <= self.depth <= 1000, "depth", "between 1 and 1000", self.depth)
+        _need(self.max_tries >= 1, "max_tries", "at least 1", self.max_tries)
+        _need(_finite(self.invalid_reward), "invalid_reward", "a finite number", self.invalid_reward)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,25 +64,47 @@ class GHSConfig(RandomConfig):
 
     def __post_init__(self):
         super().__post_init__()
-        if self.num_samples < 1 or self.opt_iter < 0 or self.batch_size < 1:
-            raise ConfigError("num_samples and batch_size must be >= 1, opt_iter >= 0")
+        _need(self.num_samples >= 1, "num_samples", "at least 1", self.num_samples)
+        _need(self.opt_iter >= 0, "opt_iter", "0 or more", self.opt_iter)
+        _need(self.batch_size >= 1, "batch_size", "at least 1", self.batch_size)
+        _need(_finite(self.lr) and self.lr > 0, "lr", "a finite number above 0", self.lr)
+        for prefix in ("eps", "eps_sample"):
+            for part in ("start", "end"):
+                name = f"{prefix}_{part}"
+                v = getattr(self, name)
+                _need(_finite(v) and 0.0 <= v <= 1.0, name, "a probability in [0, 1]", v)
+            name = f"{prefix}_decay"
+            v = getattr(self, name)
+            _need(_finite(v) and v > 0, name, "a finite number above 0", v)
+            name = f"{prefix}_schedule"
+            v = getattr(self, name)
+            _need(v in SCHEDULES, name, f"one of {', '.join(SCHEDULES)}", v)
+        _need(self.max_nodes >= 2, "max_nodes", "at least 2", self.max_nodes)
+        _need(self.max_trials >= 1, "max_trials", "at least 1", self.max_trials)
+        if self.weight is not None:
+            _need(len(self.weight) >= 1 and all(_finite(w) for w in self.weight), "weight",
+                  "finite numbers separated by commas", self.weight)
+        # more threads than cores is clamped when the run starts (learning.torch_threads), not
+        # refused: a run made on a bigger machine must still resume on a smaller one
+        _need(self.torch_threads >= 0, "torch_threads", "0 (all cores) or more", self.torch_threads)
 
 
 @dataclasses.dataclass(frozen=True)
 class DWeightsConfig(GHSConfig):
-    """Discrete weights: one GHS sub-run per weight on the L1 grid (spec §5.2)."""
-    grid_steps: int = 10  # 11 weights
+    """Discrete weights: one GHS sub-run per weight on the simplex lattice (spec §5.2)."""
+    grid_steps: int = 0  # 0: 10 for two objectives (11 weights), else see weights.default_steps
+
+    def __post_init__(self):
+        super().__post_init__()
+        _need(self.grid_steps >= 0, "grid_steps", "0 (automatic) or more", self.grid_steps)
 
 
 @dataclasses.dataclass(frozen=True)
 class MOGHSConfig(GHSConfig):
     num_weights: int = 10  # N_w weights per learning step
     weight_norm: str = "l1"
-    greedy_children_in_dag: bool = False  # also record every child scored in greedy steps
 
     def __post_init__(self):
         super().__post_init__()
-        if self.num_weights < 1:
-            raise ConfigError(f"field 'num_weights' must be at least 1, got {self.num_weights}")
-        if self.weight_norm not in ("l1", "l2"):
-            raise ConfigError(f"field 'weight_norm' must be l1 or l2, got {self.weight_norm!r}")
+        _need(self.num_weights >= 1, "num_weights", "at least 1", self.num_weights)
+        _need(self.weight_norm in ("l1", "l2"), "weight_norm", "l1 or l2", self.weight_norm)

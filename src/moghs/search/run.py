@@ -8,20 +8,30 @@ Order inside episode e, and why:
 4. the episode record and checkpoint, committed together.
 A run killed anywhere therefore resumes from checkpoint e-1 or e, and with a
 checkpoint every episode it reproduces an uninterrupted run exactly.
+
+Each episode record also carries, under ``SPACE_LOG``, the first derivation of
+every design state the episode made known (:meth:`DesignSpace.take_log`):
+the heuristic's features depend on a state's node order, so a resumed run must
+know each state by the same route as the uninterrupted one.
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
-import pickle
+import json
 import time
 from typing import Callable, Iterable, Protocol
 
 import numpy as np
 
+from . import checkpoint as ckpt
 from .algorithms.base import Algorithm, Proposal, SearchError
+from .algorithms.learning import torch_threads
 from .evaluator import EvalOutcome, Evaluator
 from .pareto import ParetoArchive
+
+SPACE_LOG = "_space"  # the record field of the design-space log (algorithms use no "_" fields)
 
 
 class ResumeError(SearchError):
@@ -67,13 +77,15 @@ class Progress:
 
 def restore(algo: Algorithm, recorder: Recorder, archive: ParetoArchive, invalid_reward: float) -> int:
     """Bring a fresh algorithm to the last checkpoint; returns the next episode to run."""
-    ckpt = recorder.latest_checkpoint()
-    if ckpt is None:
+    latest = recorder.latest_checkpoint()
+    if latest is None:
         return 0
-    last, blob = ckpt
+    last, blob = latest
+    state = ckpt.decode(blob)
     for episode, record in recorder.episode_records(last):
+        algo.space.replay_log(record.pop(SPACE_LOG, ()))
         algo.replay(episode, record)
-    algo.load_state(pickle.loads(blob))
+    algo.load_state(state)
     for ev in recorder.evaluations(last):
         archive.insert(ev.key, list(ev.rules), ev.outcome.vector(invalid_reward))
     return last + 1
@@ -87,8 +99,13 @@ def run_search(algo: Algorithm, evaluator: Evaluator, recorder: Recorder,
 
     ``stop_after`` ends the call after that many episodes (the run stays resumable).
     """
+    with torch_threads(algo.torch_threads):
+        return _run(algo, evaluator, recorder, archive or ParetoArchive(algo.m), checkpoint_every,
+                    on_progress, stop_after)
+
+
+def _run(algo, evaluator, recorder, archive, checkpoint_every, on_progress, stop_after):
     invalid = algo.config.invalid_reward
-    archive = archive or ParetoArchive(algo.m)
     start = restore(algo, recorder, archive, invalid)
     n_evals, eval_seconds, done_here = start, 0.0, 0
     for episode in range(start, algo.episodes):
@@ -110,11 +127,12 @@ def run_search(algo: Algorithm, evaluator: Evaluator, recorder: Recorder,
         t2 = time.perf_counter()
         archive.insert(proposal.request.key, list(proposal.request.rules), outcome.vector(invalid))
         record = algo.observe(episode, proposal, outcome)
+        record[SPACE_LOG] = algo.space.take_log()
         t3 = time.perf_counter()
         last = episode + 1 == algo.episodes
         checkpoint = None
         if checkpoint_every > 0 and ((episode + 1) % checkpoint_every == 0 or last):
-            checkpoint = pickle.dumps(algo.state())
+            checkpoint = ckpt.encode(algo.state())
         timings = {"design": t1 - t0, "evaluate": t2 - t1, "learn": t3 - t2}
         recorder.record_episode(episode, proposal.info, record, timings, checkpoint, archive)
         n_evals += 1
@@ -148,14 +166,14 @@ class MemoryRecorder:
         self.evals[episode] = StoredEvaluation(episode, r.key, tuple(r.rules), tuple(r.seeds), outcome)
 
     def record_episode(self, episode, info, record, timings, checkpoint, archive):
-        self.records[episode] = pickle.loads(pickle.dumps(record))
+        self.records[episode] = json.loads(json.dumps(record))  # as a store keeps it
         self.infos[episode] = info
         self.timings[episode] = timings
         if checkpoint is not None:
             self.checkpoint = (episode, checkpoint)
 
     def episode_records(self, upto):
-        return [(k, self.records[k]) for k in sorted(self.records) if k <= upto]
+        return [(k, copy.deepcopy(self.records[k])) for k in sorted(self.records) if k <= upto]
 
     def latest_checkpoint(self):
         return self.checkpoint

@@ -34,6 +34,7 @@ class SearchSettings:
     checkpoint_every: int = 1
 
     def validate(self) -> None:
+        """Every check that can fail, before anything is written: a run that exists can run."""
         from moghs.tasks import TASKS, UnknownTaskError
         cls = algorithm_class(self.algo)  # raises UnknownAlgorithmError
         if not self.tasks:
@@ -52,19 +53,8 @@ class SearchSettings:
             raise ConfigError("workers must be 0 (all cores) or more")
         if self.checkpoint_every < 1:
             raise ConfigError("checkpoint_every must be at least 1")
-        self.algorithm_config()
         planner_preset(self.preset, self.planner_overrides)
-        if cls.name == "dweights" and len(self.tasks) != 2:
-            raise ConfigError(f"dweights is defined for two objectives, got {len(self.tasks)} "
-                              "(the paper skips it for three)")
-        if cls.name == "ghs":
-            weight = self.algorithm_config().weight
-            if weight is None and len(self.tasks) != 1:
-                raise ConfigError("ghs optimises one objective: name one task, or give a weight "
-                                  "vector (--set weight=0.5,0.5)")
-            if weight is not None and len(weight) != len(self.tasks):
-                raise ConfigError(f"the weight vector has {len(weight)} entries but there are "
-                                  f"{len(self.tasks)} tasks")
+        cls.check(self.algorithm_config(), tuple(self.tasks))
 
     def algorithm_config(self):
         cls = algorithm_class(self.algo)

@@ -76,20 +76,48 @@ class DesignSpace:
         self._terminal: dict[str, bool] = {}
         self._collides: dict[str, bool] = {}
         self._lower_bound: dict[str, float] = {}
+        self._log: list[tuple[str, tuple[int, ...]]] = []
         self.remember(self.initial, self.initial_graph, ())
+        self._log.clear()  # the initial state is known to every run
 
     # -- per-key memo ----------------------------------------------------------
     def remember(self, key: str, g: Graph, rules: tuple[int, ...]) -> None:
-        if key not in self._derivation:
-            self._derivation[key] = tuple(rules)
+        """Make a key known, reached by ``rules`` as graph ``g``.
+
+        The representative graph of a key is always the graph of its first
+        derivation (``g`` is cached only when it came by that route): features
+        depend on node order, so a key's graph must not depend on which route
+        happened to refill the bounded cache, nor on whether the run was resumed.
+        """
+        rules = tuple(rules)
+        first = self._derivation.get(key)
+        if first is None:
+            first = self._derivation[key] = rules
+            self._log.append((key, rules))
         if key not in self._terminal:
             self._terminal[key] = g.is_terminal
         if key in self._graphs:
             self._graphs.move_to_end(key)
             return
+        if first != rules:
+            return
         self._graphs[key] = g
         if len(self._graphs) > self._capacity:
             self._graphs.popitem(last=False)
+
+    def take_log(self) -> list[tuple[str, tuple[int, ...]]]:
+        """The (key, first derivation) of every key made known since the last call.
+
+        The search stores it with each episode and :meth:`replay_log` restores it on
+        resume, so a resumed run knows every key by the route the uninterrupted run
+        first reached it by, not only the keys on evaluated paths.
+        """
+        log, self._log = self._log, []
+        return log
+
+    def replay_log(self, log) -> None:
+        for key, rules in log:
+            self._derivation.setdefault(key, tuple(rules))
 
     def derivation(self, key: str) -> tuple[int, ...]:
         """The rule sequence that first reached this key (rebuilds its representative)."""
@@ -100,7 +128,7 @@ class DesignSpace:
         self._derivation.setdefault(key, tuple(rules))
 
     def graph(self, key: str) -> Graph:
-        """A graph with this key (not necessarily the node order of every route to it)."""
+        """The graph of the key's first derivation (the node order of that route)."""
         g = self._graphs.get(key)
         if g is None:
             rules = self._derivation.get(key)

@@ -155,3 +155,19 @@ def get_task(name: str, **overrides) -> Task:
 
 def list_tasks() -> list[tuple[str, str, str]]:
     return [(n, c.kind, c.description) for n, c in sorted(TASKS.items())]
+
+
+def parse_task_list(text: str, known: bool = True) -> tuple[str, ...]:
+    """``"flat, design"`` -> ``("flat", "design")``: the one parser of task lists (search,
+    compare, evaluate). ``known=False`` accepts any names (the mock evaluator scores any)."""
+    from moghs.config import ConfigError
+    tasks = tuple(t.strip() for t in str(text).split(",") if t.strip())
+    if not tasks:
+        raise ConfigError(f"expected task names separated by commas, got {text!r}")
+    for t in tasks:
+        if known and t not in TASKS:
+            raise UnknownTaskError(t)
+    twice = sorted({t for t in tasks if tasks.count(t) > 1})
+    if twice:
+        raise ConfigError(f"a task is named twice: {', '.join(twice)}")
+    return tasks

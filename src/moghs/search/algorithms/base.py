@@ -11,16 +11,16 @@ run resumes from a small checkpoint.
 
 from __future__ import annotations
 
-from moghs.errors import MoghsError
 import dataclasses
-import io
 from typing import Any, ClassVar
 
 import numpy as np
 
-from ..evaluator import EvalOutcome, EvalRequest
+from moghs.config import ConfigError
+from moghs.errors import MoghsError
 from moghs.grammar import design_key
 
+from ..evaluator import EvalOutcome, EvalRequest
 from ..space import DesignSpace
 
 
@@ -36,12 +36,30 @@ class Proposal:
     path: list[str]  # state keys from the initial state to the design
 
 
+MAX_OBJECTIVES = 6
+
+
 class Algorithm:
+    """A search algorithm. Like pymoo's ``Algorithm._setup(problem)``, it says itself whether it
+    fits a problem (:meth:`check`), so nothing outside it branches on its name."""
     name: ClassVar[str] = ""
     description: ClassVar[str] = ""
     config_class: ClassVar[type] = object
+    min_objectives: ClassVar[int] = 1
+    max_objectives: ClassVar[int] = MAX_OBJECTIVES
+
+    @classmethod
+    def check(cls, config, objectives: tuple[str, ...]) -> None:
+        """Raise :class:`ConfigError` saying why this algorithm cannot run with this config on
+        these objectives. Runs before anything is written, so a run that exists can run."""
+        m = len(objectives)
+        if not cls.min_objectives <= m <= cls.max_objectives:
+            span = (f"{cls.min_objectives}" if cls.min_objectives == cls.max_objectives
+                    else f"{cls.min_objectives} to {cls.max_objectives}")
+            raise ConfigError(f"{cls.name} is defined for {span} objectives, got {m}")
 
     def __init__(self, config, objectives: tuple[str, ...], space: DesignSpace):
+        type(self).check(config, tuple(objectives))
         self.config = config
         self.objectives = tuple(objectives)
         self.m = len(objectives)
@@ -51,6 +69,12 @@ class Algorithm:
     @property
     def episodes(self) -> int:
         return self.config.episodes
+
+    @property
+    def torch_threads(self) -> int:
+        """The torch threads its run needs (0: all cores); the driver sets them for the run
+        (learning.torch_threads) instead of the algorithm changing a process-wide setting."""
+        return getattr(self.config, "torch_threads", 0)
 
     def propose(self, episode: int) -> Proposal:
         raise NotImplementedError
@@ -63,7 +87,7 @@ class Algorithm:
 
     # -- checkpoints ---------------------------------------------------------
     def state(self) -> dict[str, Any]:
-        """Network, optimiser and RNG state (picklable)."""
+        """Network, optimiser and RNG state: tensors and plain data only (see checkpoint.py)."""
         return {"rng": self.rng.bit_generator.state}
 
     def load_state(self, state: dict[str, Any]) -> None:
@@ -127,14 +151,3 @@ def algorithm_class(name: str) -> type[Algorithm]:
     except KeyError:
         raise UnknownAlgorithmError(name) from None
 
-
-def torch_state_bytes(obj) -> bytes:
-    import torch
-    buf = io.BytesIO()
-    torch.save(obj, buf)
-    return buf.getvalue()
-
-
-def torch_state_load(data: bytes):
-    import torch
-    return torch.load(io.BytesIO(data), weights_only=False)

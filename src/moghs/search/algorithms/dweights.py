@@ -3,7 +3,12 @@
 Eleven independent GHS runs, one per weight (i/10, 1 − i/10), each on its
 share of the evaluation budget (2000 episodes: 9 × 182 + 2 × 181) and each
 with its ε schedule over its own share. Every design still gets all
-objectives evaluated; the run's result is the front of all vectors.
+objectives evaluated; the run's result is the front of all vectors. For m ≥ 3
+objectives the weights are a simplex lattice (:func:`weights.weight_grid`);
+the paper leaves the baseline out of its three-objective combination, which is
+a rule of that combination (experiments/combos.py), not of the algorithm.
+A budget smaller than the lattice gives the first weights one episode each and
+the rest none, as the budget split has always done.
 """
 
 from __future__ import annotations
@@ -12,20 +17,35 @@ import dataclasses
 
 import numpy as np
 
+from moghs.config import ConfigError
+
 from ..config import DWeightsConfig
-from ..weights import split_budget, weight_grid
+from ..weights import default_steps, split_budget, weight_grid
 from .base import Algorithm, register_algorithm
 from .ghs import GHS
 
 
-@register_algorithm("dweights", "discrete weights: 11 GHS sub-runs on fixed weighted sums (2 objectives)")
+def _steps(config, m: int) -> int:
+    return config.grid_steps or default_steps(m)
+
+
+@register_algorithm("dweights", "discrete weights: GHS sub-runs on fixed weighted sums of a "
+                    "simplex lattice (11 for two objectives)")
 class DiscreteWeights(Algorithm):
     config_class = DWeightsConfig
+    min_objectives = 2
+
+    @classmethod
+    def check(cls, config, objectives):
+        super().check(config, objectives)
+        if config.weight is not None:
+            raise ConfigError("dweights takes its weights from the lattice (grid_steps), "
+                              "not from 'weight'")
 
     def __init__(self, config, objectives, space, encoder=None):
         super().__init__(config, objectives, space)
         from moghs.heuristic import FeatureEncoder
-        self.grid = weight_grid(self.m, config.grid_steps)  # raises for m != 2
+        self.grid = weight_grid(self.m, _steps(config, self.m))
         self.budget = split_budget(config.episodes, len(self.grid))
         self.starts = np.concatenate([[0], np.cumsum(self.budget)])
         self.encoder = encoder or FeatureEncoder(space.grammar)

@@ -12,13 +12,14 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from moghs.config import ConfigError
+
 from ..config import MOGHSConfig
 from ..dag import DesignDAG
 from ..evaluator import EvalRequest
-from ..schedule import epsilon
 from ..weights import sample_weights
 from .base import Proposal, register_algorithm
-from .ghs import LearningAlgorithm, _encodings, _Learner
+from .learning import Learner, LearningAlgorithm, encodings, schedules
 from .rollouts import RolloutHooks, lockstep_rollouts
 
 
@@ -26,13 +27,18 @@ from .rollouts import RolloutHooks, lockstep_rollouts
 class MOGHS(LearningAlgorithm):
     config_class = MOGHSConfig
 
+    @classmethod
+    def check(cls, config, objectives):
+        super().check(config, objectives)
+        if config.weight is not None:
+            raise ConfigError("moghs samples a preference weight every episode; 'weight' is for ghs")
+
     def __init__(self, config, objectives, space, encoder=None):
         super().__init__(config, objectives, space)
         from moghs.heuristic import FeatureEncoder, UniversalHeuristic
         torch.manual_seed(config.seed)
         self.encoder = encoder or FeatureEncoder(space.grammar)
-        self.learner = _Learner(UniversalHeuristic(self.encoder, self.m, config.max_nodes),
-                                config.lr, config.seed, config.torch_threads)
+        self.learner = Learner(UniversalHeuristic(self.encoder, self.m, config.max_nodes), config.lr)
         self.dag = DesignDAG(self.m, space.initial)
         self.counts: dict = {}
         self._eps = (1.0, 1.0)
@@ -44,7 +50,7 @@ class MOGHS(LearningAlgorithm):
 
         def score(keys):
             net.eval()
-            return net.scores(_encodings(self.space, self.encoder, keys), w)
+            return net.scores(encodings(self.space, self.encoder, keys), w)
         return score
 
     def _hooks(self) -> RolloutHooks:
@@ -68,17 +74,14 @@ class MOGHS(LearningAlgorithm):
 
     def propose(self, episode: int) -> Proposal:
         c = self.config
-        eps = epsilon(episode, c.episodes, c.eps_start, c.eps_end, c.eps_decay, c.eps_schedule)
-        eps_sample = epsilon(episode, c.episodes, c.eps_sample_start, c.eps_sample_end,
-                             c.eps_sample_decay, c.eps_sample_schedule)
-        self._eps = (eps, eps_sample)
+        eps, eps_sample = self._eps = schedules(c, episode)
         w = sample_weights(self.rng, self.m, norm=c.weight_norm).astype(np.float32)
         self._w = w
         k = 1 if self.rng.random() < eps_sample else c.num_samples
         score = self._score_under(w)
         cands = lockstep_rollouts(self.space, self.rng, k, c.depth, eps, score, c.max_trials,
                                   self._hooks(), self.counts)
-        encs = _encodings(self.space, self.encoder, [cd.key for cd in cands])
+        encs = encodings(self.space, self.encoder, [cd.key for cd in cands])
         self.learner.net.eval()
         values = self.learner.net.predict(encs, w)
         scores = values @ w
@@ -100,26 +103,16 @@ class MOGHS(LearningAlgorithm):
     def replay(self, episode, record) -> None:
         self.dag.replay(record["dag"], self.space.register)
 
-    def learn(self) -> float | None:
-        c, pool = self.config, self.dag.pool
-        if not pool or c.opt_iter == 0:
-            return None
-        net = self.learner.net
-        net.train()
-        losses = []
-        for _ in range(c.opt_iter):
-            n = min(len(pool), c.batch_size)
-            idx = self.rng.choice(len(pool), size=n, replace=False)
-            keys = [pool[i] for i in idx]
-            weights = sample_weights(self.rng, self.m, c.num_weights, c.weight_norm)
-            targets = self.dag.targets(keys, weights)  # [n, n_w, m]
-            encs = _encodings(self.space, self.encoder, keys)
-            self.learner.opt.zero_grad(set_to_none=True)
-            loss = net.loss_grid(encs, weights.astype(np.float32), targets.astype(np.float32))
-            loss.backward()
-            self.learner.opt.step()
-            losses.append(float(loss.detach()))
-        return float(np.mean(losses))
+    @property
+    def pool(self) -> list[str]:
+        return self.dag.pool
+
+    def batch_loss(self, keys):
+        c = self.config
+        weights = sample_weights(self.rng, self.m, c.num_weights, c.weight_norm)
+        targets = self.dag.targets(keys, weights)  # [n, n_w, m]
+        return self.learner.net.loss_grid(encodings(self.space, self.encoder, keys),
+                                          weights.astype(np.float32), targets.astype(np.float32))
 
     def progress(self) -> dict:
         return {"eps": self._eps[0], "dag_states": len(self.dag.nodes), "pool": len(self.dag.pool)}
