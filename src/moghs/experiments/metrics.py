@@ -32,6 +32,15 @@ GD / IGD / IGD+ (``P`` = a run's front, ``R`` = the reference front)
     GD(P, R) is IGD with the two sets swapped and the Euclidean distance is
     symmetric, :func:`gd` is ``moocore.igd(R, ref=P)``.
 
+Number of objectives
+    Nothing here depends on m. moocore picks the exact hypervolume algorithm by
+    dimension (sweeps for 2 and 3, HV4D+ for 4, inclusion-exclusion for at
+    most 12 points from 5 on, a recursion over 4-D contributions beyond), so
+    each of those paths is checked on fronts with known answers and against
+    pymoo for m = 2..6 (tests/experiments/test_metrics_known.py), the range
+    experiments use. The exact hypervolume's cost grows as O(n^(m-2)) for
+    large fronts in m >= 5; the distances stay O(|P| |R| m).
+
 Empty inputs
     * an empty front ``P``: ``HV = 0``; ``GD``, ``IGD`` and ``IGD+`` are
       ``inf`` (moocore itself would return 0 for IGD, which would rank an
