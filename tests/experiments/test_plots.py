@@ -12,11 +12,16 @@ from PIL import Image
 
 from moghs.experiments.metrics import hypervolume
 from moghs.experiments.plots import (
+    _inputs,
+    _parallel_figure,
+    _scatter_matrix,
     _staircase,
     _styles,
     hypervolume_curve,
+    plot_comparison,
     plot_fronts,
     plot_hypervolume,
+    plot_parallel,
 )
 
 LONG = "an ablation of moghs with a very long label that would not fit any legend"
@@ -46,7 +51,7 @@ def some_fronts(m, rng):
     }
 
 
-@pytest.mark.parametrize("m", [2, 3, 4])
+@pytest.mark.parametrize("m", [2, 3, 4, 5, 6])
 def test_plot_fronts_writes_png_and_svg(tmp_path, m):
     rng = np.random.default_rng(m)
     stem = tmp_path / "figs" / f"front_m{m}"
@@ -54,6 +59,83 @@ def test_plot_fronts_writes_png_and_svg(tmp_path, m):
     paths = plot_fronts(some_fronts(m, rng), rng.random((8, m)) + 0.5, objectives, stem,
                         title="Flat terrain " * 12)
     assert_images(paths, stem)
+
+
+@pytest.mark.parametrize("m", [4, 5, 6])
+def test_plot_parallel_writes_png_and_svg(tmp_path, m):
+    rng = np.random.default_rng(10 + m)
+    stem = tmp_path / f"parallel_m{m}"
+    objectives = [f"objective {i}: distance travelled per episode" for i in range(m)]
+    assert_images(plot_parallel(some_fronts(m, rng), rng.random((8, m)) + 0.5, objectives, stem,
+                                title="Flat terrain " * 12), stem)
+
+
+@pytest.mark.parametrize("m", [4, 6])
+def test_scatter_matrix_is_every_pair_with_shared_axes(m):
+    rng = np.random.default_rng(m)
+    objectives, ref, pts = _inputs(some_fronts(m, rng), rng.random((8, m)) + 0.5,
+                                   [f"o{i}" for i in range(m)])
+    fig = _scatter_matrix(pts, ref, _styles(list(pts)), objectives, "t")
+    axes = fig.axes
+    assert len(axes) == m * (m - 1) // 2
+    pairs = []
+    for ax in axes:
+        x = np.concatenate([c.get_offsets()[:, 0] for c in ax.collections])
+        y = np.concatenate([c.get_offsets()[:, 1] for c in ax.collections])
+        every = np.vstack([ref, *pts.values()])
+        (i,) = [i for i in range(m) if np.array_equal(np.sort(every[:, i]), np.sort(x))]
+        (j,) = [j for j in range(m) if np.array_equal(np.sort(every[:, j]), np.sort(y))]
+        assert i < j
+        pairs.append((i, j))
+        # the staircase of the reference front in this projection, out to the axis limits
+        (line,) = ax.get_lines()
+        assert line.get_xdata()[0] == ax.get_xlim()[0] and line.get_ydata()[-1] == ax.get_ylim()[0]
+        # the limits hold every point (shared axes, staircases drawn last)
+        lo_x, hi_x = ax.get_xlim()
+        lo_y, hi_y = ax.get_ylim()
+        assert lo_x < x.min() and x.max() < hi_x and lo_y < y.min() and y.max() < hi_y
+    assert sorted(pairs) == [(i, j) for i in range(m) for j in range(i + 1, m)]
+    # one objective per column and per row: the same limits down a column and along a row
+    by_x: dict[int, set] = {}
+    for ax, (i, _) in zip(axes, pairs):
+        by_x.setdefault(i, set()).add(ax.get_xlim())
+    assert all(len(lims) == 1 for lims in by_x.values())
+    labels = fig.legends[0].get_texts()
+    assert [t.get_text().replace("\n", " ").split(" (")[0] for t in labels] == [*pts, "reference front"]
+
+
+def test_parallel_axes_run_from_minimum_to_maximum():
+    ref = np.array([[1.0, 10.0, 5.0, 2.0], [3.0, 0.0, 5.0, 1.0]])
+    fronts = {"moghs": np.array([[2.0, 5.0, 5.0, 1.5]]), "random": np.empty((0, 4))}
+    objectives, r, pts = _inputs(fronts, ref, ["a", "b", "c", "d"])
+    ax = _parallel_figure(objectives, r, pts, "t").axes[0]
+    drawn = [ln for ln in ax.get_lines() if len(ln.get_ydata()) == 4]
+    ys = sorted(tuple(np.round(ln.get_ydata(), 12)) for ln in drawn)
+    # a: 1..3, b: 0..10, c constant (mid-height), d: 1..2
+    assert ys == sorted([(0.0, 1.0, 0.5, 1.0), (1.0, 0.0, 0.5, 0.0), (0.5, 0.5, 0.5, 0.5)])
+    texts = {t.get_text() for t in ax.texts}
+    assert {"1", "3", "0", "10", "5", "2"} <= texts  # each axis' minimum and maximum
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["a", "b", "c", "d"]
+    legend = [t.get_text() for t in ax.figure.legends[0].get_texts()]
+    assert legend == ["moghs (1)", "random (no valid design)", "reference front (2)"]
+
+
+@pytest.mark.parametrize("m, keys", [(2, ["front", "hv"]), (3, ["front", "hv"]),
+                                     (4, ["front", "parallel", "hv"]),
+                                     (6, ["front", "parallel", "hv"])])
+def test_plot_comparison_draws_parallel_coordinates_from_four_objectives(tmp_path, m, keys):
+    rng = np.random.default_rng(m)
+    curves = {"moghs": [np.cumsum(rng.random(10))], "random": [np.cumsum(rng.random(10))]}
+    figures = plot_comparison(some_fronts(m, rng), rng.random((6, m)) + 0.5,
+                              [f"o{i}" for i in range(m)], curves, tmp_path / "plots", title="t")
+    assert [f.key for f in figures] == keys
+    stems = {"front": "front", "parallel": "parallel", "hv": "hypervolume"}
+    for f in figures:
+        assert f.paths == [tmp_path / "plots" / f"{stems[f.key]}.png",
+                           tmp_path / "plots" / f"{stems[f.key]}.svg"]
+        assert_images(f.paths, tmp_path / "plots" / stems[f.key])
+    assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == sorted(
+        p.name for f in figures for p in f.paths)
 
 
 def test_plot_fronts_all_empty_and_suffix_stem(tmp_path):
@@ -70,8 +152,9 @@ def test_plot_fronts_all_empty_and_suffix_stem(tmp_path):
     ({}, np.zeros((2, 1)), ["a"], "at least 2 objective"),
 ])
 def test_plot_fronts_rejects_wrong_shapes(tmp_path, fronts, reference, objectives, match):
-    with pytest.raises(ValueError, match=match):
-        plot_fronts(fronts, reference, objectives, tmp_path / "bad")
+    for plot in (plot_fronts, plot_parallel):
+        with pytest.raises(ValueError, match=match):
+            plot(fronts, reference, objectives, tmp_path / "bad")
     assert not list(tmp_path.iterdir())
 
 

@@ -10,10 +10,16 @@ An algorithm keeps its colour and marker across figures when its label is one
 of the common names (``moghs``, ``dweights``, ``random``, ``ghs``, compared
 case-insensitively); other labels take the remaining default-cycle colours in
 the order they appear in one figure.
+
+With more than three objectives no single view shows a front: the front
+figure becomes a scatter matrix of every pair of objectives, and a
+parallel-coordinates figure shows each point across all of them at once
+(:func:`plot_comparison` writes both).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import textwrap
 from collections.abc import Sequence
@@ -27,9 +33,11 @@ from matplotlib.figure import Figure
 from moghs.experiments.metrics import hypervolume
 from moghs.search.pareto import merge_front, non_dominated
 
-__all__ = ["plot_fronts", "plot_hypervolume", "hypervolume_curve"]
+__all__ = ["plot_fronts", "plot_parallel", "plot_hypervolume", "plot_comparison", "Plot",
+           "hypervolume_curve", "HV_LABEL"]
 
 DPI = 120
+HV_LABEL = "hypervolume (reference point: origin)"
 _WRAP = 28  # characters per line of a legend entry or axis label
 
 # Fixed styles, so one algorithm looks the same in every figure of a report.
@@ -95,9 +103,8 @@ def _staircase(ax, ref2: np.ndarray) -> None:
 def _scatter(ax, fronts, reference, styles, dims, objectives) -> None:
     for label, pts in fronts.items():
         colour, marker = styles[label]
-        text = f"{label} ({len(pts)})" if len(pts) else f"{label} (no valid design)"
         ax.scatter(*pts[:, dims].T, color=colour, marker=marker, s=22, alpha=0.8,
-                   label=_wrap(text), zorder=3)
+                   label=_front_label(label, pts), zorder=3)
     ax.scatter(*reference[:, dims].T, facecolors="none", edgecolors="k", s=70, lw=1.0,
                label=_wrap(f"reference front ({len(reference)})"), zorder=2)
     size = "small" if len(dims) == 3 else None
@@ -110,40 +117,88 @@ def _scatter(ax, fronts, reference, styles, dims, objectives) -> None:
         ax.grid(alpha=0.3)
 
 
-def plot_fronts(fronts: dict[str, np.ndarray], reference: np.ndarray, objectives: Sequence[str],
-                out_stem: str | Path, title: str = "") -> list[Path]:
-    """Scatter each algorithm's front against the reference front; returns [png, svg].
-
-    With m = 2 one panel; m = 3 a 3-D view plus the three pairwise
-    projections; m >= 4 the pairwise projections only. In every 2-D panel the
-    black staircase is the boundary of what the reference front attains in
-    that projection (the projection of the dominated region is the region the
-    projected points dominate, so the staircase is exact there too). Legend
-    entries carry each front's size, so an empty front still shows up.
-    """
+def _inputs(fronts, reference, objectives) -> tuple[list[str], np.ndarray, dict[str, np.ndarray]]:
+    """(objective names, reference [r, m], fronts [n, m] by label), checked against each other."""
     objectives = [str(o) for o in objectives]
     m = len(objectives)
     if m < 2:
         raise ValueError(f"objectives: need at least 2 objective names, got {m}")
     ref = _points(reference, m, "reference")
-    pts = {str(k): _points(v, m, f"fronts[{k!r}]") for k, v in fronts.items()}
+    return objectives, ref, {str(k): _points(v, m, f"fronts[{k!r}]") for k, v in fronts.items()}
+
+
+def _front_label(label: str, pts: np.ndarray) -> str:
+    return _wrap(f"{label} ({len(pts)})" if len(pts) else f"{label} (no valid design)")
+
+
+def _scatter_matrix(pts, ref, styles, objectives, title) -> Figure:
+    """Objective j (column) against each later objective i (row): the lower triangle of all pairs.
+
+    The panels of a column share their x axis and those of a row their y
+    axis, so a design can be followed across panels by eye; the empty upper
+    triangle holds the legend. Staircases are drawn after every point, when
+    the shared limits are final (a staircase runs out to the axis limits).
+    """
+    k = len(objectives) - 1
+    fig = Figure(figsize=(2.7 * k + 0.8, 2.5 * k + 0.8), layout="constrained")
+    grid = fig.add_gridspec(k, k)
+    axes = {}
+    for r in range(k):  # row r: objective r + 1 on y
+        for c in range(r + 1):  # column c: objective c on x
+            ax = fig.add_subplot(grid[r, c], sharex=axes.get((c, c)), sharey=axes.get((r, 0)))
+            axes[(r, c)] = ax
+            for label, p in pts.items():
+                colour, marker = styles[label]
+                ax.scatter(p[:, c], p[:, r + 1], color=colour, marker=marker, s=14, alpha=0.8,
+                           label=_front_label(label, p), zorder=3)
+            ax.scatter(ref[:, c], ref[:, r + 1], facecolors="none", edgecolors="k", s=45, lw=0.8,
+                       label=_wrap(f"reference front ({len(ref)})"), zorder=2)
+            ax.grid(alpha=0.3)
+            ax.tick_params(labelsize="x-small")
+            if r == k - 1:
+                ax.set_xlabel(_wrap(objectives[c]), fontsize="small")
+            else:
+                ax.tick_params(labelbottom=False)
+            if c == 0:
+                ax.set_ylabel(_wrap(objectives[r + 1]), fontsize="small")
+            else:
+                ax.tick_params(labelleft=False)
+    for (r, c), ax in axes.items():
+        _staircase(ax, ref[:, [c, r + 1]])
+    handles, labels = axes[(0, 0)].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper right", fontsize="small")
+    fig.suptitle(textwrap.fill(title or "Pareto fronts", 80))
+    return fig
+
+
+def plot_fronts(fronts: dict[str, np.ndarray], reference: np.ndarray, objectives: Sequence[str],
+                out_stem: str | Path, title: str = "") -> list[Path]:
+    """Scatter each algorithm's front against the reference front; returns [png, svg].
+
+    With m = 2 one panel; m = 3 a 3-D view plus the three pairwise
+    projections; m >= 4 a scatter matrix of every pair (:func:`_scatter_matrix`).
+    In every 2-D panel the black staircase is the boundary of what the
+    reference front attains in that projection (the projection of the
+    dominated region is the region the projected points dominate, so the
+    staircase is exact there too). Legend entries carry each front's size, so
+    an empty front still shows up.
+    """
+    objectives, ref, pts = _inputs(fronts, reference, objectives)
+    m = len(objectives)
     styles = _styles(list(pts))
     pairs = list(itertools.combinations(range(m), 2))
 
+    if m >= 4:
+        return _save(_scatter_matrix(pts, ref, styles, objectives, title), out_stem)
     if m == 2:
         fig = Figure(figsize=(7.5, 5.0), layout="constrained")
         axes = [fig.add_subplot(1, 1, 1)]
-    elif m == 3:
+    else:
         fig = Figure(figsize=(11.0, 9.0), layout="constrained")
         ax3 = fig.add_subplot(2, 2, 1, projection="3d")
         ax3.set_box_aspect(None, zoom=0.8)  # room for the axis labels inside the grid cell
         _scatter(ax3, pts, ref, styles, (0, 1, 2), objectives)
         axes = [fig.add_subplot(2, 2, i) for i in (2, 3, 4)]
-    else:
-        ncols = 3
-        nrows = -(-len(pairs) // ncols)
-        fig = Figure(figsize=(4.0 * ncols + 2.5, 3.6 * nrows), layout="constrained")
-        axes = [fig.add_subplot(nrows, ncols, i + 1) for i in range(len(pairs))]
     for ax, dims in zip(axes, pairs):
         _scatter(ax, pts, ref, styles, dims, objectives)
 
@@ -151,6 +206,95 @@ def plot_fronts(fronts: dict[str, np.ndarray], reference: np.ndarray, objectives
     fig.legend(handles, labels, loc="outside right upper", fontsize="small")
     fig.suptitle(textwrap.fill(title or "Pareto fronts", 80))
     return _save(fig, out_stem)
+
+
+def plot_parallel(fronts: dict[str, np.ndarray], reference: np.ndarray, objectives: Sequence[str],
+                  out_stem: str | Path, title: str = "") -> list[Path]:
+    """Parallel coordinates of each algorithm's front over the reference front; returns [png, svg].
+
+    One vertical axis per objective and one polyline per point, so a
+    trade-off among any number of objectives shows as crossing lines. Each
+    axis runs from the smallest to the largest value of all points drawn in
+    that objective (both printed at its ends): objectives of very different
+    magnitudes share one figure, and a constant objective sits at mid-height.
+    The reference front is drawn as broad pale lines underneath.
+    """
+    return _save(_parallel_figure(*_inputs(fronts, reference, objectives), title), out_stem)
+
+
+def _parallel_figure(objectives: list[str], ref: np.ndarray, pts: dict[str, np.ndarray],
+                     title: str) -> Figure:
+    m = len(objectives)
+    styles = _styles(list(pts))
+    every = np.concatenate([ref, *pts.values()], axis=0)
+    lo = every.min(axis=0) if len(every) else np.zeros(m)
+    hi = every.max(axis=0) if len(every) else np.ones(m)
+    span = hi - lo
+
+    def scaled(a: np.ndarray) -> np.ndarray:
+        out = np.full(a.shape, 0.5)
+        varies = span > 0
+        out[:, varies] = (a[:, varies] - lo[varies]) / span[varies]
+        return out
+
+    x = np.arange(m)
+    fig = Figure(figsize=(max(7.5, 1.3 * m + 4.0), 5.0), layout="constrained")
+    ax = fig.add_subplot(1, 1, 1)
+    for i in x:
+        ax.axvline(i, color="0.55", lw=0.8, zorder=0)
+    for label, p in pts.items():
+        colour, marker = styles[label]
+        if len(p):
+            ax.plot(x, scaled(p).T, color=colour, marker=marker, ms=4, lw=1.0, alpha=0.75, zorder=3)
+        ax.plot([], [], color=colour, marker=marker, ms=4, lw=1.0, label=_front_label(label, p))
+    # a colour of no algorithm (random is grey), broad and pale so the fronts stay on top
+    ref_style = {"color": "#e0a800", "lw": 4.0, "alpha": 0.35, "solid_capstyle": "round"}
+    if len(ref):
+        ax.plot(x, scaled(ref).T, zorder=1, **ref_style)
+    ax.plot([], [], label=_wrap(f"reference front ({len(ref)})"), **ref_style)
+    for i in x:
+        ax.text(i, 1.03, f"{hi[i]:.4g}", ha="center", va="bottom", fontsize="x-small")
+        ax.text(i, -0.03, f"{lo[i]:.4g}", ha="center", va="top", fontsize="x-small")
+    ax.set_xticks(x, [_wrap(o) for o in objectives], fontsize="small")
+    ax.set_xlim(-0.2, m - 0.8)
+    ax.set_ylim(-0.12, 1.12)
+    ax.set_yticks([])
+    ax.set_ylabel(_wrap("each axis: minimum (bottom) to maximum (top)"), fontsize="small")
+    for side in ("top", "right", "left"):
+        ax.spines[side].set_visible(False)
+    fig.legend(loc="outside right upper", fontsize="small")
+    fig.suptitle(textwrap.fill(title or "Pareto fronts, parallel coordinates", 80))
+    return fig
+
+
+@dataclasses.dataclass(frozen=True)
+class Plot:
+    """One written figure; ``key`` says which (front, parallel, hv) to a page that shows it."""
+    key: str
+    png: Path
+    svg: Path
+
+    @property
+    def paths(self) -> list[Path]:
+        return [self.png, self.svg]
+
+
+def plot_comparison(fronts: dict[str, np.ndarray], reference: np.ndarray, objectives: Sequence[str],
+                    curves: dict[str, Sequence[np.ndarray]], out_dir: str | Path, title: str = "",
+                    hv_label: str = HV_LABEL) -> list[Plot]:
+    """Every figure of a comparison, in reading order: fronts, parallel coordinates (m >= 4), HV.
+
+    ``moghs compare``/``metrics`` and the HTML report both call this, so they
+    draw the same figures into the same files (``front``, ``parallel``,
+    ``hypervolume``, each .png and .svg, in ``out_dir``).
+    """
+    out_dir = Path(out_dir)
+    figures = [Plot("front", *plot_fronts(fronts, reference, objectives, out_dir / "front", title))]
+    if len(objectives) >= 4:
+        figures.append(Plot("parallel", *plot_parallel(fronts, reference, objectives,
+                                                       out_dir / "parallel", title)))
+    figures.append(Plot("hv", *plot_hypervolume(curves, out_dir / "hypervolume", title, hv_label)))
+    return figures
 
 
 def plot_hypervolume(curves: dict[str, Sequence[np.ndarray]], out_stem: str | Path,
