@@ -2,7 +2,7 @@
 
 from .base import (ALGORITHMS, Algorithm, Proposal, SearchError, UnknownAlgorithmError,
                    algorithm_class, register_algorithm)
-from . import dweights, ghs, moghs  # noqa: F401  (register the built-in algorithms)
+from . import dweights, ghs, moghs, nsga2  # noqa: F401  (register the built-in algorithms)
 
 __all__ = ["ALGORITHMS", "Algorithm", "Proposal", "SearchError", "UnknownAlgorithmError",
            "algorithm_class", "register_algorithm"]
