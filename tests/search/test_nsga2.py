@@ -1,4 +1,4 @@
-"""NSGA-II/III over random-key rule sequences (moghs.search.algorithms.nsga2), on the mock evaluator.
+"""NSGA-II/III over random-key rule sequences (search/algorithms/nsga2.py), on the mock evaluator.
 
 The whole file takes about two minutes on two cores; most of it is the resume checks
 (every resume replays the pymoo loop from the first episode) and the SIGKILL test.
@@ -17,7 +17,8 @@ from moghs.grammar import design_key
 from moghs.search import (ALGORITHMS, MemoryRecorder, SearchError, SearchSettings, algorithm_class,
                           build, run_search)
 from moghs.search.algorithms.nsga2 import NSGA2Config, NSGA2Search, das_dennis_partitions
-from sigkill import straight_and_killed  # tests/search/sigkill.py (pytest puts its folder on the path)
+# tests/search/sigkill.py: pytest puts this folder on the path
+from sigkill import straight_and_killed
 
 
 def settings(episodes=60, seed=0, tasks=("design", "height"), **overrides):
@@ -80,7 +81,8 @@ def test_registered_and_checks_objective_count():
 
 
 @pytest.mark.parametrize("field, value", [
-    ("pop_size", 3), ("pop_size", 10_001), ("pop_size", True), ("pop_size", 40.0), ("pop_size", "40"),
+    ("pop_size", 3), ("pop_size", 10_001), ("pop_size", True), ("pop_size", 40.0),
+    ("pop_size", "40"),
     ("variant", "nsga4"), ("variant", None), ("depth", 0), ("max_tries", 0),
     ("invalid_reward", float("nan")),
 ])
@@ -116,7 +118,8 @@ def test_every_genotype_decodes_to_an_applicable_derivation():
     rng = np.random.default_rng(7)
     genotypes = [np.zeros(depth), np.ones(depth), np.full(depth, 0.5)]
     genotypes += [rng.random(depth) for _ in range(150)]
-    genotypes += [rng.integers(0, 2, depth).astype(float) for _ in range(20)]  # the bounds pymoo clips to
+    # genes at the bounds, where pymoo's operators clip to
+    genotypes += [rng.integers(0, 2, depth).astype(float) for _ in range(20)]
     valid = 0
     for x in genotypes:
         key, rules, path = algo.decode(x)

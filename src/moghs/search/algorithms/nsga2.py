@@ -16,9 +16,9 @@ generation is told to pymoo and the next one asked for, inside ``propose``.
 Randomness. pymoo >= 0.6.2 draws every random number of an algorithm from that
 algorithm's own ``numpy.random.Generator`` (``random_state``, made in ``setup``
 from the seed given there); earlier releases seeded numpy's global state (pymoo
-issue #469), which is why pyproject requires 0.6.2. The global state is then neither read nor
-written, so there is nothing to swap in and out around pymoo calls (the tests
-perturb it mid-run to hold pymoo to that). pymoo's stream is seeded from
+issue #469), which is why pyproject requires 0.6.2. The global state is then
+neither read nor written, so there is nothing to swap in and out around pymoo
+calls (the tests perturb it mid-run to hold pymoo to that). pymoo's stream is seeded from
 ``(seed, 1)`` so that it is not the stream of the planner seeds (``self.rng``).
 
 Resume. The pymoo object (operators, populations) could only be saved as a pickle,
@@ -181,9 +181,9 @@ class NSGA2Search(Algorithm):
             self._ga.tell(infills=self._pop)
         pop = self._ga.ask()
         if pop is None or len(pop) == 0:
-            raise SearchError(f"{self.variant}: generation {self._generation + 1} has no offspring: "
-                              "pymoo's mating found no genotype that is not a duplicate (the "
-                              "population has collapsed)")
+            raise SearchError(f"{self.variant}: generation {self._generation + 1} has no "
+                              "offspring: pymoo's mating found no genotype that is not a "
+                              "duplicate (the population has collapsed)")
         self._pop, self._X = pop, pop.get("X")
         self._F = np.full((len(pop), self.m), np.nan)
         self._cursor = 0
@@ -236,7 +236,8 @@ class NSGA2Search(Algorithm):
                 "vector": [float(v) for v in vector]}
 
     def observe(self, episode: int, proposal: Proposal, outcome: EvalOutcome) -> dict:
-        return self._record(episode, proposal.request.key, outcome.vector(self.config.invalid_reward))
+        vector = outcome.vector(self.config.invalid_reward)
+        return self._record(episode, proposal.request.key, vector)
 
     def replay(self, episode: int, record: dict) -> None:
         i, key, _, _, _ = self._walk()
