@@ -52,3 +52,40 @@ def rules_arg(args) -> list[int]:
 def print_json(obj) -> None:
     json.dump(obj, sys.stdout, indent=2)
     sys.stdout.write("\n")
+
+
+class _HelpWithRegistries(argparse.Action):
+    """``--help`` that first fills in the registered algorithms, combos and tasks.
+
+    Listing them needs the registries (and so torch and any plugins) imported, which
+    would slow every command's start; this imports them only when help is shown."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS,
+                 help="show this help message (with the registered algorithms) and exit"):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        for action in parser._actions:
+            fill = getattr(action, "registry_help", None)
+            if fill is not None:
+                action.help = fill()
+        parser.print_help()
+        parser.exit()
+
+
+def add_registry_help(p: argparse.ArgumentParser) -> None:
+    """Give a parser made with ``add_help=False`` the registry-listing ``-h/--help``."""
+    p.add_argument("-h", "--help", action=_HelpWithRegistries)
+
+
+def algorithms_help(prefix: str) -> str:
+    from moghs.search import ALGORITHMS
+    names = ", ".join(f"{n} ({c.min_objectives}-{c.max_objectives} objectives)"
+                      for n, c in sorted(ALGORITHMS.items()))
+    return f"{prefix}; registered: {names}"
+
+
+def combos_help(prefix: str) -> str:
+    from moghs.experiments.combos import COMBOS
+    names = ", ".join(f"{n} ({','.join(c.tasks)})" for n, c in COMBOS.items())
+    return f"{prefix}; registered: {names}"

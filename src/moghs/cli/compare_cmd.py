@@ -5,7 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import UserError, add_grammar_option, add_setting_options, print_json
+from .common import (UserError, add_grammar_option, add_registry_help, add_setting_options,
+                     algorithms_help, combos_help, print_json)
 from .progress import ProgressBar
 
 
@@ -16,13 +17,18 @@ def register(sub) -> None:
                     "the same budget (each an ordinary resumable run under OUT/runs/), then each "
                     "run's Pareto front is scored (HV, GD, IGD, IGD+) against the Pareto front of "
                     "the union of all runs, and table.md, table.csv, metrics.json and plots/ are "
-                    "written. Interrupt it at any time and continue with --resume OUT.")
-    p.add_argument("--combo", metavar="NAME",
-                   help="design-height, flat-design, flat-spin, flat-lowpower, wall-jump, "
-                        "flat-jump-spin, or tasks separated by commas (e.g. flat,gap)")
-    p.add_argument("--algos", default="moghs,dweights,random", metavar="A,B",
-                   help="algorithms (default moghs,dweights,random; dweights is skipped for "
-                        "three objectives)")
+                    "written. Interrupt it at any time and continue with --resume OUT.",
+        add_help=False)
+    add_registry_help(p)
+    combo_text = "a registered combo, or tasks separated by commas (e.g. flat,gap)"
+    combo = p.add_argument("--combo", metavar="NAME",
+                           help=combo_text + " (--help lists the registered ones)")
+    combo.registry_help = lambda: combos_help(combo_text)
+    algos_text = ("algorithms (default moghs,dweights,random); one that does not fit the "
+                  "combination, or that its protocol leaves out, is skipped with the reason")
+    algos = p.add_argument("--algos", default="moghs,dweights,random", metavar="A,B",
+                           help=algos_text)
+    algos.registry_help = lambda: algorithms_help(algos_text)
     p.add_argument("--seeds", default="3", metavar="N|S,S",
                    help="a count N (seeds 0..N-1, default 3) or a list of seeds")
     p.add_argument("--episodes", type=int, default=2000, help="budget per run (default 2000)")

@@ -10,6 +10,7 @@ import argparse
 import signal
 import sys
 import threading
+import warnings
 
 from . import (compare_cmd, design_cmd, evaluate_cmd, grammar_cmd, render_cmd, report_cmd,
                search_cmd)
@@ -41,7 +42,20 @@ def _stop_on_sigterm(signum, frame):
     raise KeyboardInterrupt
 
 
+def _one_line_warnings(message, category, filename, lineno, file=None, line=None):
+    # moghs' own warnings (a plugin skipped, threads lowered, an unknown grammar key) are
+    # for the user: one line, without the source line Python shows by default
+    if getattr(category, "__module__", "").startswith("moghs."):
+        print(f"moghs: warning: {message}", file=sys.stderr)
+    else:
+        _default_showwarning(message, category, filename, lineno, file, line)
+
+
+_default_showwarning = warnings.showwarning
+
+
 def main(argv: list[str] | None = None) -> int:
+    warnings.showwarning = _one_line_warnings
     parser = build_parser()
     args = parser.parse_args(argv)
     if threading.current_thread() is threading.main_thread():

@@ -6,7 +6,10 @@ import sys
 import time
 from pathlib import Path
 
-from .common import UserError, add_grammar_option, add_setting_options, print_json
+from .common import (UserError, add_grammar_option, add_registry_help, add_setting_options,
+                     algorithms_help, print_json)
+from moghs.errors import MoghsError
+
 from .progress import ProgressBar
 
 
@@ -14,8 +17,12 @@ def register(sub) -> None:
     p = sub.add_parser(
         "search", help="search the grammar for Pareto-optimal designs",
         description="Run a design search. Every evaluation is committed to the run's database "
-                    "at once, so a killed run loses nothing: continue it with `moghs resume RUN`.")
-    p.add_argument("--algo", default="moghs", help="moghs (default), dweights, ghs or random")
+                    "at once, so a killed run loses nothing: continue it with `moghs resume RUN`.",
+        add_help=False)
+    add_registry_help(p)
+    algo = p.add_argument("--algo", default="moghs",
+                          help="the algorithm (default moghs; --help lists the registered ones)")
+    algo.registry_help = lambda: algorithms_help("the algorithm (default moghs)")
     p.add_argument("--tasks", required=True, metavar="NAME,NAME",
                    help="the objectives, e.g. flat,design (see `moghs tasks`)")
     p.add_argument("--episodes", type=int, default=2000, help="evaluation budget (default 2000)")
@@ -58,7 +65,11 @@ def register(sub) -> None:
 def _settings_from_args(args):
     from moghs.config import parse_overrides
     from moghs.search import SearchSettings
-    tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
+    from moghs.tasks import parse_task_list
+    try:
+        tasks = list(parse_task_list(args.tasks, known=not args.mock))
+    except MoghsError as exc:
+        raise UserError(f"--tasks: {exc}") from None
     return SearchSettings(
         algo=args.algo, tasks=tasks, episodes=args.episodes, seed=args.seed,
         grammar=args.grammar or "terrestrial", preset=args.preset,

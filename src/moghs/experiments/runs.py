@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 from pathlib import Path
 from typing import Callable
@@ -15,7 +16,7 @@ import numpy as np
 from moghs.search import ParetoArchive, SearchSettings, build, run_search
 from moghs.search.checkpoint import CheckpointError
 
-from .store import RunError, RunStore
+from .store import RunError, RunStore, RunWriteError
 
 # The settings that make two runs the same experiment; the rest (workers, torch
 # threads, checkpoint spacing) only decide how fast it runs.
@@ -61,14 +62,20 @@ def drive(store: RunStore, settings: SearchSettings,
     store.lock()
     algo, evaluator = build(settings)
     try:
-        try:
-            return run_search(algo, evaluator, store, checkpoint_every=settings.checkpoint_every,
-                              on_progress=on_progress)
-        except CheckpointError as exc:
-            raise RunError(f"{store.path}: {exc}") from None
-    finally:
+        archive = run_search(algo, evaluator, store, checkpoint_every=settings.checkpoint_every,
+                             on_progress=on_progress)
+    except BaseException as exc:
         evaluator.close()
-        store.export_csv(settings.tasks, algo.config.invalid_reward)
+        # export what is there, but never let a failing export (a full disk) hide the
+        # error that stopped the search
+        with contextlib.suppress(RunWriteError):
+            store.export_csv(settings.tasks, algo.config.invalid_reward)
+        if isinstance(exc, CheckpointError):
+            raise RunError(f"{store.path}: {exc}") from None
+        raise
+    evaluator.close()
+    store.export_csv(settings.tasks, algo.config.invalid_reward)
+    return archive
 
 
 @dataclasses.dataclass

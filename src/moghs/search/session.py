@@ -7,8 +7,9 @@ exactly as it was started.
 from __future__ import annotations
 
 import dataclasses
+import os
 
-from moghs.config import ConfigError, with_overrides
+from moghs.config import ConfigError, check_parallelism, with_overrides
 from moghs.control.config import planner_preset
 from moghs.grammar import load_grammar
 
@@ -49,8 +50,7 @@ class SearchSettings:
                     raise UnknownTaskError(t)
         if self.episodes < 1:
             raise ConfigError(f"episodes must be at least 1, got {self.episodes}")
-        if self.workers < 0:
-            raise ConfigError("workers must be 0 (all cores) or more")
+        check_parallelism("workers", self.workers)  # above the cores: lowered, with a warning
         if self.checkpoint_every < 1:
             raise ConfigError("checkpoint_every must be at least 1")
         planner_preset(self.preset, self.planner_overrides)
@@ -88,7 +88,8 @@ def build(settings: SearchSettings):
     if settings.evaluator == "mock":
         evaluator = MockEvaluator(settings.tasks, settings.grammar)
     else:
+        cores = os.cpu_count() or 1
         evaluator = TaskEvaluator(settings.tasks, settings.grammar,
                                   planner_preset(settings.preset, settings.planner_overrides),
-                                  settings.workers)
+                                  min(settings.workers, cores))
     return algo, evaluator

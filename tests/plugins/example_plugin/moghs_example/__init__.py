@@ -1,0 +1,1 @@
+"""An example moghs plugin (see pyproject.toml for its entry points)."""

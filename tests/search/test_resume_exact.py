@@ -1,0 +1,73 @@
+"""Exact resume after SIGKILL, with learning on and long enough to matter.
+
+The repro of the issue (moghs, design,height, mock, 60 episodes, seed 7, opt_iter=3,
+num_samples=4): killed and resumed, the evaluations used to differ from episode 52-54
+on, because a resumed run knew only the design states on evaluated paths and met the
+others by other routes (other node orders, other float sums in the heuristic). The
+default suite runs the repro and one seed of each learning algorithm; ``-m slow`` runs
+more seeds.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from moghs.search import MemoryRecorder, SearchSettings, build, run_search
+
+from sigkill import straight_and_killed  # tests/search/sigkill.py (pytest puts this folder on sys.path)
+
+LEARNING = ["--set", "opt_iter=3", "--set", "num_samples=4", "--set", "torch_threads=1",
+            "--workers", "1", "--mock"]
+FIXTURE = Path(__file__).parent / "fixtures" / "episode_loop_v1.json"
+
+
+def _args(algo: str, seed: int, episodes: int) -> list[str]:
+    tasks = "design" if algo == "ghs" else "design,height"
+    return ["--algo", algo, "--tasks", tasks, "--episodes", str(episodes), "--seed", str(seed),
+            *LEARNING]
+
+
+def _check(tmp_path, algo, seed, episodes=60, kills=(13, 29, 41, 52)):
+    straight, resumed, landed = straight_and_killed(_args(algo, seed, episodes), tmp_path,
+                                                    list(kills))
+    assert landed == len(kills)
+    assert len(straight) == episodes
+    first = next((a[0] for a, b in zip(straight, resumed) if a != b), None)
+    assert first is None, f"{algo} seed {seed}: resumed run differs from episode {first}"
+    assert resumed == straight
+
+
+def test_the_seed_7_repro_resumes_exactly(tmp_path):
+    _check(tmp_path, "moghs", 7)
+
+
+@pytest.mark.parametrize("algo, seed", [("ghs", 3), ("dweights", 1)])
+def test_sigkill_resume_is_exact_for_each_learning_algorithm(tmp_path, algo, seed):
+    _check(tmp_path, algo, seed, episodes=66 if algo == "dweights" else 60)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo, seed", [(a, s) for a in ("moghs", "ghs", "dweights")
+                                        for s in (0, 11, 23)])
+def test_sigkill_resume_is_exact_on_more_seeds(tmp_path, algo, seed):
+    _check(tmp_path, algo, seed, episodes=66 if algo == "dweights" else 60,
+           kills=(7, 19, 33, 47, 58))
+
+
+def test_the_episode_loop_reproduces_its_recorded_fixture():
+    """Short mock runs recorded with the loop as it was before the seam change (and before
+    batched episodes): the same seeds must still give the same designs and rewards."""
+    data = json.loads(FIXTURE.read_text())
+    for name, case in data["runs"].items():
+        overrides = {} if name == "random" else dict(data["overrides"])
+        s = SearchSettings(evaluator="mock", workers=1, algo_overrides=overrides,
+                           **case["settings"])
+        algo, evaluator = build(s)
+        rec = MemoryRecorder()
+        run_search(algo, evaluator, rec)
+        got = [[e.episode, e.key, list(e.rules), list(e.seeds), e.outcome.rewards]
+               for e in rec.evaluations()]
+        assert got == case["evaluations"], name
