@@ -152,10 +152,14 @@ def test_compare_end_to_end(experiment):
     assert runs == ["moghs-s0", "moghs-s1", "random-s0", "random-s1"]  # no dweights run
     table = (exp_dir / "table.md").read_text()
     assert table.startswith("# mock_a-mock_b-mock_c: mock_a, mock_b, mock_c")
+    # the mock evaluator has no planner: the table says so instead of naming a preset
+    assert "3 episodes per run, seeds 0, 1, mock evaluator. Reference set:" in table
+    assert "planner preset" not in table
     assert "| dweights | 0 | skipped: discrete weights" in table
     assert "| random | 2 |" in table and "| moghs | 2 |" in table
     assert table.strip() in out  # the table is printed too
     res = json.loads((exp_dir / "metrics.json").read_text())
+    assert res["evaluator"] == "mock" and res["preset"] == "paper"
     assert list(res["summary"]) == ["random", "moghs"]
     assert list(res["skipped"]) == ["dweights"]
     assert all(r["complete"] for r in res["runs"])

@@ -77,6 +77,39 @@ def tiny_mock_experiment(tmp_path_factory) -> Path:
     return _cache["experiment"]
 
 
+MANY_EPISODES = 5
+
+
+def many_objective_experiment(tmp_path_factory, m: int) -> Path:
+    """A finished m-objective mock experiment (objectives obj1..objm), made once per session:
+    random and moghs, one seed (so the tables show single runs), 5 episodes; results written."""
+    key = f"experiment-m{m}"
+    if key not in _cache:
+        from moghs.experiments.compare import CompareSpec, Experiment
+        from moghs.experiments.results import compute_metrics, write_results
+        tasks = [f"obj{i + 1}" for i in range(m)]
+        root = tmp_path_factory.mktemp(f"exp-m{m}") / "exp"
+        spec = CompareSpec(combo="-".join(tasks), tasks=tasks, algos=["random", "moghs"],
+                           seeds=[0], episodes=MANY_EPISODES, evaluator="mock",
+                           algo_overrides=dict(TINY), workers=1)
+        exp = Experiment.create(root, spec)
+        exp.run()
+        write_results(exp, compute_metrics(exp))
+        _cache[key] = root
+    return _cache[key]
+
+
+def many_objective_report(tmp_path_factory, m: int) -> Path:
+    """The report (no videos: mock objectives have no motion) of :func:`many_objective_experiment`."""
+    key = f"report-m{m}"
+    if key not in _cache:
+        from moghs.experiments.report import write_report
+        out = tmp_path_factory.mktemp(f"report-m{m}") / "report"
+        write_report(many_objective_experiment(tmp_path_factory, m), out, videos=False, threads=1)
+        _cache[key] = out
+    return _cache[key]
+
+
 # ------------------------------------------------------------------ reading the HTML
 
 VOID = {"area", "base", "br", "col", "embed", "hr", "img", "input", "link", "meta", "source",

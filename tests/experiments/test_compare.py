@@ -26,7 +26,6 @@ from moghs.config import ConfigError  # noqa: E402
 from moghs.experiments import metrics as M  # noqa: E402
 from moghs.experiments.combos import COMBOS, UnknownComboError, register_combo, resolve_combo  # noqa: E402
 from moghs.experiments.compare import (  # noqa: E402
-    METRIC_NAMES,
     CompareSpec,
     Experiment,
     ExperimentError,
@@ -34,6 +33,7 @@ from moghs.experiments.compare import (  # noqa: E402
     table_markdown,
     write_results,
 )
+from moghs.experiments.results import METRIC_NAMES, MetricsResult  # noqa: E402
 from moghs.experiments.runs import identity, open_or_create, read_run  # noqa: E402
 from moghs.experiments.store import RunError, RunStore  # noqa: E402
 from moghs.search import SearchSettings  # noqa: E402
@@ -271,68 +271,69 @@ def test_reference_front_is_the_nd_union_of_the_run_fronts(finished):
         assert len(as_set(front)) == len(front)
         fronts[(algo, seed)] = front
     union = set().union(*(as_set(f) for f in fronts.values()))
-    reference = np.array(res["reference_front"], dtype=float)
+    reference = res.reference_front
     assert as_set(reference) == brute_nd(union)
     assert len(as_set(reference)) == len(reference)  # no copies
-    assert res["reference_point"] == [0.0, 0.0]
+    assert res.reference_point.tolist() == [0.0, 0.0]
     assert len(reference) >= 2  # a non-trivial front for the checks below
 
 
 def test_each_run_scores_its_front_against_the_reference(finished):
     exp, res, *_ = finished
-    reference = np.array(res["reference_front"], dtype=float)
-    assert [(r["algo"], r["seed"]) for r in res["runs"]] == exp.spec.planned()
-    for r in res["runs"]:
-        s = read_run(exp.root / r["run"])
-        assert r["run"] == f"runs/{r['algo']}-s{r['seed']}"
-        assert r["episodes_done"] == EPISODES and r["complete"] is True
-        assert r["front_size"] == len(s.front)
+    reference = res.reference_front
+    assert [(r.algo, r.seed) for r in res.runs] == exp.spec.planned()
+    for r in res.runs:
+        s = read_run(exp.root / r.run)
+        assert r.run == f"runs/{r.algo}-s{r.seed}"
+        assert r.episodes_done == EPISODES and r.complete is True
+        assert r.front_size == len(s.front) == len(r.front)
+        assert as_set(r.front) == as_set(s.front)
         expected = M.front_metrics(s.front, reference)
         for k in (*METRIC_NAMES, "hv_min_ref"):
-            assert r[k] == pytest.approx(expected[k], rel=1e-12, abs=1e-12), (r["run"], k)
-        assert r["compute_s"] == pytest.approx(s.compute_s)
+            assert r.metric(k) == pytest.approx(expected[k], rel=1e-12, abs=1e-12), (r.run, k)
+        assert r.compute_s == pytest.approx(s.compute_s)
         # a run whose front is part of the reference has GD 0
         if as_set(s.front) <= as_set(reference):
-            assert r["gd"] == pytest.approx(0.0, abs=1e-12)
-    assert res["incomplete"] == [] and res["missing"] == []
-    assert res["skipped"] == {}
+            assert r.gd == pytest.approx(0.0, abs=1e-12)
+    assert res.incomplete == [] and res.missing == () and not res.preliminary
+    assert res.skipped == {}
 
 
 def test_summary_is_mean_and_sample_std_over_seeds(finished):
     exp, res, *_ = finished
-    assert list(res["summary"]) == exp.spec.algos
-    for algo, summ in res["summary"].items():
-        mine = [r for r in res["runs"] if r["algo"] == algo]
-        assert summ["runs"] == len(mine) == len(exp.spec.seeds)
+    assert list(res.summary) == exp.spec.algos
+    for algo, summ in res.summary.items():
+        mine = [r for r in res.runs if r.algo == algo]
+        assert summ.runs == len(mine) == len(exp.spec.seeds)
         for k in (*METRIC_NAMES, "hv_min_ref", "compute_s"):
-            vals = np.array([r[k] for r in mine], dtype=float)
-            st = summ[k]
-            assert st["n"] == len(vals)
-            assert st["mean"] == pytest.approx(np.mean(vals), rel=1e-12, abs=1e-15), (algo, k)
-            assert st["std"] == pytest.approx(np.std(vals, ddof=1), rel=1e-12, abs=1e-15), (algo, k)
-            assert st["min"] == vals.min() and st["max"] == vals.max()
+            vals = np.array([getattr(r, k) for r in mine], dtype=float)
+            st = summ.compute_s if k == "compute_s" else summ.stats[k]
+            assert st.n == len(vals)
+            assert st.mean == pytest.approx(np.mean(vals), rel=1e-12, abs=1e-15), (algo, k)
+            assert st.std == pytest.approx(np.std(vals, ddof=1), rel=1e-12, abs=1e-15), (algo, k)
+            assert st.min == vals.min() and st.max == vals.max()
 
 
 def test_best_picks_the_right_algorithm(finished):
     _, res, *_ = finished
-    summary = res["summary"]
+    summary = res.summary
     for k in (*METRIC_NAMES, "hv_min_ref"):
-        means = {a: summary[a][k]["mean"] for a in summary}
+        means = {a: summary[a].stats[k].mean for a in summary}
         want = max(means, key=means.get) if k.startswith("hv") else min(means, key=means.get)
-        assert res["best"][k] == want, (k, means)
+        assert res.best[k] == want, (k, means)
 
 
 def test_hv_curves_rise_to_the_final_hypervolume(finished):
     exp, res, *_ = finished
-    curves = res["hv_curves"]
+    curves = res.hv_curves
     assert set(curves) == set(exp.spec.algos)
-    for r in res["runs"]:
-        curve = np.array(curves[r["algo"]][str(r["seed"])], dtype=float)
-        assert len(curve) == r["episodes_done"] == EPISODES
+    for r in res.runs:
+        curve = curves[r.algo][r.seed]
+        assert len(curve) == r.episodes_done == EPISODES
         assert (np.diff(curve) >= -1e-12).all(), curve
-        assert curve[-1] == pytest.approx(r["hv"], rel=1e-12)
+        assert curve[-1] == pytest.approx(r.hv, rel=1e-12)
         # the first point is the hypervolume of the first evaluation alone
-        first = json.loads(eval_rows(exp.root / r["run"])[0][3])
+        first = json.loads(eval_rows(exp.root / r.run)[0][3])
         assert curve[0] == pytest.approx(M.hypervolume([first]), rel=1e-12)
 
 
@@ -343,7 +344,27 @@ def test_results_files_are_written_and_consistent(finished):
     assert {"metrics.json", "table.md", "table.csv", "plots/front.png", "plots/hypervolume.png"} <= names
     assert all(p.is_file() and p.stat().st_size > 0 for p in paths)
     on_disk = json.loads((root / "metrics.json").read_text())
-    assert on_disk == json.loads(json.dumps(res))  # what compute_metrics returned
+    assert on_disk == res.to_json()  # what compute_metrics returned
+    # and it reads back into the same result: every field, and the same table
+    back = MetricsResult.from_json(on_disk)
+    assert back.to_json() == on_disk
+    assert [f.name for f in dataclasses.fields(back)] == [f.name for f in dataclasses.fields(res)]
+    for f in dataclasses.fields(res):
+        a, b = getattr(back, f.name), getattr(res, f.name)
+        if f.name == "runs":
+            assert [x.as_dict() for x in a] == [x.as_dict() for x in b]
+        elif f.name == "hv_curves":
+            assert {k: {s: c.tolist() for s, c in v.items()} for k, v in a.items()} == \
+                {k: {s: c.tolist() for s, c in v.items()} for k, v in b.items()}
+        elif isinstance(b, np.ndarray):
+            assert a.shape == b.shape and (a == b).all(), f.name
+        else:
+            assert a == b, f.name
+    assert MetricsResult.read(root / "metrics.json").to_json() == on_disk
+    assert list(on_disk) == ["combo", "objectives", "episodes", "seeds", "preset", "evaluator",
+                             "upto", "skipped", "reference_point", "reference_rule",
+                             "reference_front", "runs", "summary", "best", "incomplete", "missing",
+                             "hv_curves"]
 
     with (root / "table.csv").open(newline="") as f:
         rows = list(csv.DictReader(f))
@@ -357,8 +378,11 @@ def test_results_files_are_written_and_consistent(finished):
         assert float(row["compute_s_mean"]) == summ["compute_s"]["mean"]
 
     md = (root / "table.md").read_text()
-    assert md == table_markdown(on_disk)
+    assert md == table_markdown(MetricsResult.from_json(on_disk))
     assert md.startswith("# mock_a-mock_b: mock_a, mock_b")
+    # the mock evaluator has no planner, so no planner preset is named
+    assert f"seeds 0, 1, mock evaluator. Reference set: {len(res.reference_front)} designs" in md
+    assert "planner preset" not in md
     assert "Preliminary" not in md
     assert on_disk["reference_rule"] in md
     for algo, summ in on_disk["summary"].items():
@@ -399,9 +423,9 @@ def test_interrupted_experiment_resumes_without_repeating_or_losing_work(tmp_pat
 
     # the partial results say what is missing
     partial = compute_metrics(exp)
-    assert partial["incomplete"] == [f"runs/{plan[1][0]}-s{plan[1][1]}"]
-    assert partial["missing"] == [f"{a}-s{s}" for a, s in plan[2:]]
-    assert "Preliminary" in table_markdown(partial)
+    assert partial.incomplete == [f"runs/{plan[1][0]}-s{plan[1][1]}"]
+    assert list(partial.missing) == [f"{a}-s{s}" for a, s in plan[2:]]
+    assert partial.preliminary and "Preliminary" in table_markdown(partial)
 
     # a second interruption, this time before the third run starts (its directory exists, empty)
     def stop_before_third(k, n, algo, seed, done):
@@ -415,11 +439,11 @@ def test_interrupted_experiment_resumes_without_repeating_or_losing_work(tmp_pat
     assert (first / "run.sqlite").read_bytes() == first_bytes
     partial = compute_metrics(exp)  # a created but never started run counts as incomplete
     third = f"runs/{plan[2][0]}-s{plan[2][1]}"
-    assert partial["incomplete"] == [third]
-    assert partial["missing"] == [f"{a}-s{s}" for a, s in plan[3:]]
-    (empty,) = [r for r in partial["runs"] if r["run"] == third]
-    assert empty["episodes_done"] == 0 and empty["front_size"] == 0
-    assert empty["hv"] == 0.0 and empty["gd"] == math.inf
+    assert partial.incomplete == [third]
+    assert list(partial.missing) == [f"{a}-s{s}" for a, s in plan[3:]]
+    (empty,) = [r for r in partial.runs if r.run == third]
+    assert empty.episodes_done == 0 and empty.front_size == 0 and empty.front.shape == (0, 2)
+    assert empty.hv == 0.0 and empty.gd == math.inf
     # metrics.json stays strict JSON (no Infinity) for browsers and other readers
     write_results(exp, partial, plots=False)
 
@@ -429,6 +453,11 @@ def test_interrupted_experiment_resumes_without_repeating_or_losing_work(tmp_pat
     strict = json.loads((root / "metrics.json").read_text(), parse_constant=no_constants)
     (empty_json,) = [r for r in strict["runs"] if r["run"] == third]
     assert empty_json["gd"] is None and empty_json["hv"] == 0.0
+    # null reads back as inf, so the table of the file is the table of the computation
+    back = MetricsResult.from_json(strict)
+    (empty_back,) = [r for r in back.runs if r.run == third]
+    assert empty_back.gd == math.inf and empty_back.front.shape == (0, 2)
+    assert table_markdown(back) == table_markdown(partial)
 
     code = main(["compare", "--resume", str(root), "--quiet"])
     out, err = capsys.readouterr()
@@ -445,7 +474,7 @@ def test_interrupted_experiment_resumes_without_repeating_or_losing_work(tmp_pat
     assert eval_rows(first) == first_rows
     res = json.loads((root / "metrics.json").read_text())
     assert res["incomplete"] == [] and res["missing"] == []
-    assert res["reference_front"] == finished[1]["reference_front"]
+    assert res["reference_front"] == finished[1].reference_front.tolist()
 
 
 # ------------------------------------------------------------------ identity of run settings
@@ -573,22 +602,22 @@ def test_equal_budget_cut_uses_only_the_first_k_episodes(finished):
     exp, full, _, _ = finished
     k = max(1, exp.spec.episodes // 2)
     cut = compute_metrics(exp, upto=k)
-    assert cut["upto"] == k and cut["episodes"] == k and cut["incomplete"] == []
+    assert cut.upto == k and cut.episodes == k and cut.incomplete == []
     fronts = []
-    for r in cut["runs"]:
-        rows = [row for row in eval_rows(exp.root / r["run"]) if row[0] < k]
+    for r in cut.runs:
+        rows = [row for row in eval_rows(exp.root / r.run) if row[0] < k]
         best: dict[str, np.ndarray] = {}
         for _, key, _, rewards, *_ in rows:
             v = np.array([-2.0 if x is None else x for x in json.loads(rewards)], dtype=float)
             best[key] = np.maximum(best[key], v) if key in best else v
         front = brute_nd(best.values())
-        assert as_set(r["front"]) == front
-        assert r["episodes_done"] == k
+        assert as_set(r.front) == front
+        assert r.episodes_done == k
         fronts.append(front)
-    assert as_set(cut["reference_front"]) == brute_nd(set().union(*fronts))
-    for r in cut["runs"]:
-        assert r["hv"] == pytest.approx(M.hypervolume(np.array(r["front"])))
-        assert r["hv"] <= next(f["hv"] for f in full["runs"] if f["run"] == r["run"]) + 1e-12
+    assert as_set(cut.reference_front) == brute_nd(set().union(*fronts))
+    for r in cut.runs:
+        assert r.hv == pytest.approx(M.hypervolume(r.front))
+        assert r.hv <= next(f.hv for f in full.runs if f.run == r.run) + 1e-12
     paths = write_results(exp, cut, plots=False)
     assert all(p.parent == exp.root / f"upto-{k}" for p in paths)
     assert f"{k} episodes per run (each run cut at this budget)" in (exp.root / f"upto-{k}" / "table.md").read_text()

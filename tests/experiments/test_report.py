@@ -17,6 +17,8 @@ import pytest
 from PIL import Image
 
 from report_fixtures import (
+    many_objective_experiment,
+    many_objective_report,
     parse_html,
     reference_problems,
     references,
@@ -234,10 +236,14 @@ def test_report_of_a_mock_experiment(tmp_path_factory, tmp_path):
     algos = [tr.find_all("td")[0].text for tr in table.find_all("tr")[1:]]
     assert algos == ["random", "moghs"]
     assert reference_problems(out) == []
+    # the mock evaluator has no planner to name; two seeds: mean ± std
+    assert "mock evaluator" in root.find_all("p", cls="sub")[0].text
+    assert "planner preset" not in root.find_all("p", cls="sub")[0].text
+    assert all(" ± " in td.text for tr in table.find_all("tr")[1:] for td in tr.find_all("td")[2:6])
 
     # one card per design on the reference front, with the values a run recorded for it
     res = compute_metrics(Experiment.open(exp))
-    reference = {tuple(p) for p in res["reference_front"]}
+    reference = {tuple(p) for p in res.reference_front.tolist()}
     on_front: dict[str, set[str]] = {}
     for algo, seed in Experiment.open(exp).spec.planned():
         for key, (_, vec) in pareto_rows(exp / "runs" / f"{algo}-s{seed}").items():
@@ -370,3 +376,131 @@ def tiny_mock_experiment_run(tmp_path) -> Path:
     finally:
         store.close()
     return tmp_path / "run"
+
+
+# ------------------------------------------------------------------ four and six objectives
+
+def table_rows(root, table_id: str) -> list[list[str]]:
+    (table,) = [t for t in root.find_all("table") if t.attrs.get("id") == table_id]
+    return [[c.text for c in tr.children if c.tag in ("td", "th")] for tr in table.find_all("tr")]
+
+
+@pytest.mark.parametrize("m", [4, 6])
+def test_report_of_a_many_objective_experiment(tmp_path_factory, m):
+    from moghs.experiments.results import MetricsResult
+    exp = many_objective_experiment(tmp_path_factory, m)
+    out = many_objective_report(tmp_path_factory, m)
+    res = MetricsResult.read(exp / "metrics.json")
+    objectives = [f"obj{i + 1}" for i in range(m)]
+    data = json.loads((out / "report.json").read_text())
+    assert data["objectives"] == objectives
+    root = parse_html((out / "index.html").read_text())
+    assert reference_problems(out) == []
+
+    # metrics: one seed, so each cell is the value alone (no "± 0"), as in table.md
+    rows = table_rows(root, "metrics")
+    assert rows[0][:2] == ["algorithm", "runs"]
+    for row in rows[1:]:
+        s = res.summary[row[0]]
+        assert row[1] == "1"
+        assert row[2:6] == [num(s.stats[k].mean) for k in ("hv", "gd", "igd", "igd_plus")]
+
+    # every objective has its column: each algorithm's best value, and the reference front's
+    rows = table_rows(root, "objectives")
+    assert rows[0] == ["front", "designs", *[f"best {o}" for o in objectives]]
+    fronts = {**res.algorithm_fronts(), "reference front": res.reference_front}
+    assert [r[0] for r in rows[1:]] == list(fronts)
+    for row in rows[1:]:
+        front = fronts[row[0]]
+        assert row[1] == str(len(front))
+        assert row[2:] == [num(v) for v in front.max(axis=0)]
+
+    # every figure of a many-objective comparison, linked to its SVG
+    imgs = {n.attrs["id"]: n.attrs["src"] for n in root.find_all("img") if "id" in n.attrs}
+    assert imgs == {"front-plot": "plots/front.png", "parallel-plot": "plots/parallel.png",
+                    "hv-plot": "plots/hypervolume.png"}
+    for src in imgs.values():
+        assert_picture(out / src)
+        assert (out / src).with_suffix(".svg").is_file()
+    captions = [f.text for f in root.find_all("figcaption")]
+    assert f"every pair of the {m} objectives" in captions[0]
+    assert f"across all {m} objectives" in captions[1]
+
+    # cards: one row per objective with the stored reward
+    cards = root.find_all("div", cls="pareto")
+    assert cards and len(cards) == len(data["cards"])
+    for node, card in zip(cards, data["cards"]):
+        cells = [[td.text for td in tr.find_all("td")] for tr in node.find_all("tr")]
+        assert [c[0] for c in cells] == objectives
+        assert [c[1] for c in cells] == [num(v) for v in card["rewards"]]
+        assert len(card["rewards"]) == len(card["seeds"]) == m
+
+
+def test_two_objective_report_has_no_parallel_plot(report):
+    out, _, root = report
+    ids = {n.attrs.get("id") for n in root.find_all("img")}
+    assert {"front-plot", "hv-plot"} <= ids and "parallel-plot" not in ids
+    assert not (out / "plots" / "parallel.png").exists()
+    caption = root.find_all("figcaption")[0].text
+    assert caption.startswith("The run's Pareto front (") and "every pair" not in caption
+
+
+# ------------------------------------------------------------------ a directory that cannot be written
+
+def test_report_into_a_path_under_a_file(capsys, real_run, tmp_path):
+    blocker = tmp_path / "afile"
+    blocker.write_text("x")
+    code, out, err = run_cli(capsys, "report", real_run, "-o", blocker / "rep", "--quiet",
+                             "--no-video")
+    assert code == 2, (out, err)
+    (line,) = err.strip().splitlines()
+    assert line.startswith("moghs: error: cannot write the report to ") and "Traceback" not in err
+    assert str(blocker / "rep") in line and "Not a directory" in line, line
+    # -o naming the file itself
+    code, out, err = run_cli(capsys, "report", real_run, "-o", blocker, "--quiet", "--no-video")
+    assert code == 2 and "is a file, not a directory" in err and str(blocker) in err, err
+    assert blocker.read_text() == "x"
+
+
+@pytest.mark.parametrize("errno_, reason", [(28, "No space left on device"),
+                                             (13, "Permission denied")])
+def test_report_on_a_full_or_read_only_disk(capsys, monkeypatch, real_run, tmp_path, errno_, reason):
+    """Tests run as root, where a read-only mode does not stop writes: the disk's refusal is
+    simulated where the report writes its page."""
+    import os
+    real_write = Path.write_text
+
+    def refuse(self, *args, **kwargs):
+        if self.name == "index.html":
+            raise OSError(errno_, os.strerror(errno_), str(self))
+        return real_write(self, *args, **kwargs)
+
+    monkeypatch.setattr(Path, "write_text", refuse)
+    out = tmp_path / "rep"
+    code, stdout, err = run_cli(capsys, "report", real_run, "-o", out, "--quiet", "--no-video")
+    assert code == 2, (stdout, err)
+    (line,) = err.strip().splitlines()
+    assert line == f"moghs: error: cannot write the report to {out}: {reason} ({out / 'index.html'})"
+    # what was written says it is a moghs report, so the same command can run again once the
+    # disk has room, and replaces it
+    monkeypatch.setattr(Path, "write_text", real_write)
+    code, stdout, err = run_cli(capsys, "report", real_run, "-o", out, "--quiet", "--no-video")
+    assert code == 0, err
+    assert (out / "index.html").is_file() and json.loads((out / "report.json").read_text())["cards"]
+
+
+def test_report_into_a_read_only_directory(capsys, real_run, tmp_path):
+    import os
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        if os.access(ro, os.W_OK):  # root: the mode does not stop writes
+            pytest.skip("running as root: a read-only mode does not stop writes "
+                        "(test_report_on_a_full_or_read_only_disk simulates it)")
+        code, out, err = run_cli(capsys, "report", real_run, "-o", ro / "rep", "--quiet",
+                                 "--no-video")
+        assert code == 2 and "Permission denied" in err and str(ro / "rep") in err, err
+        assert len(err.strip().splitlines()) == 1
+    finally:
+        ro.chmod(0o755)

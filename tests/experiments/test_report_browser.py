@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from report_fixtures import tiny_real_report
+from report_fixtures import many_objective_report, tiny_real_report
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMEDRIVER = Path("/usr/bin/chromedriver")
@@ -82,8 +82,10 @@ def _local_path(url: str) -> Path | None:
     return Path(url2pathname(unquote(parts.path)))
 
 
-def check_page(driver, index: Path) -> tuple[list[str], dict]:
-    """Open ``index`` from the file system; return (problems, facts about the page)."""
+def check_page(driver, index: Path, extra_plots: tuple[str, ...] = ()) -> tuple[list[str], dict]:
+    """Open ``index`` from the file system; return (problems, facts about the page).
+
+    ``extra_plots``: selectors of further figures the page must show loaded."""
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support.ui import WebDriverWait
 
@@ -101,7 +103,7 @@ def check_page(driver, index: Path) -> tuple[list[str], dict]:
     if not data_rows:
         problems.append("#metrics: no table rows with data")
 
-    for sel in ("#front-plot", "#hv-plot"):
+    for sel in ("#front-plot", "#hv-plot", *extra_plots):
         width = driver.execute_script(
             "const i = document.querySelector(arguments[0]); return i ? i.naturalWidth : -1", sel)
         facts[sel] = width
@@ -163,6 +165,30 @@ def test_report_in_headless_chromium(driver, report, tmp_path):
     if keep:
         Path(keep).mkdir(parents=True, exist_ok=True)
         shutil.copyfile(shot, Path(keep) / "report-screenshot.png")
+
+
+@pytest.mark.parametrize("m", [4, 6])
+def test_many_objective_report_in_headless_chromium(driver, tmp_path_factory, m):
+    """A 4- and a 6-objective mock experiment: scatter matrix, parallel coordinates and HV
+    plots all load, and every objective has its column and card row."""
+    from selenium.webdriver.common.by import By
+    out = many_objective_report(tmp_path_factory, m)
+    problems, facts = check_page(driver, out / "index.html", extra_plots=("#parallel-plot",))
+    assert problems == [], "\n".join(problems)
+    assert facts["#front-plot"] > 0 and facts["#parallel-plot"] > 0 and facts["#hv-plot"] > 0
+    assert facts["metrics_rows"] == 2 and facts["cards"] >= 1
+    assert facts["card_images"] == facts["cards"]
+    heads = [th.text for th in driver.find_elements(By.CSS_SELECTOR, "#objectives th")]
+    assert heads == ["front", "designs", *[f"best obj{i + 1}" for i in range(m)]]
+    rows = driver.find_elements(By.CSS_SELECTOR, ".card.pareto table")[0].find_elements(
+        By.TAG_NAME, "tr")
+    assert [r.find_elements(By.TAG_NAME, "td")[0].text for r in rows] == [
+        f"obj{i + 1}" for i in range(m)]
+    # the figures are shown at a readable size, not collapsed
+    for sel in ("#front-plot", "#parallel-plot"):
+        width = driver.execute_script(
+            "return document.querySelector(arguments[0]).getBoundingClientRect().width", sel)
+        assert width > 300, (sel, width)
 
 
 def test_checker_reports_a_broken_report(driver, report, tmp_path):

@@ -201,166 +201,24 @@ class Experiment:
         return out
 
 
-def _stats(values: list[float]) -> dict:
-    vals = [v for v in values if math.isfinite(v)]
-    n = len(values)
-    if not vals:
-        return {"n": n, "mean": float("inf"), "std": 0.0, "min": float("inf"), "max": float("inf")}
-    arr = np.array(vals)
-    mean = float(arr.mean()) if len(vals) == n else float("inf")
-    std = float(arr.std(ddof=1)) if len(vals) > 1 else 0.0
-    return {"n": n, "mean": mean, "std": std, "min": float(arr.min()), "max": float(arr.max())}
-
-
-def compute_metrics(exp: Experiment, upto: int | None = None) -> dict:
-    """Per-run and per-algorithm metrics against the union reference front, and HV curves.
-
-    ``upto = k`` compares every run as it stood after k episodes (an equal
-    budget for an unfinished experiment); the reference front is then that
-    of the truncated runs.
-    """
-    spec = exp.spec
-    if upto is not None and not 1 <= upto <= spec.episodes:
-        raise ExperimentError(f"upto must be between 1 and {spec.episodes}, got {upto}")
-    summaries = exp.summaries()
-    if upto is not None:
-        summaries = [(a, s, summ.truncated(upto)) for a, s, summ in summaries]
-    m = len(spec.tasks)
-    if not summaries:
-        raise ExperimentError(f"{exp.root}: no run has started yet")
-    reference = M.reference_front([s.front for _, _, s in summaries])
-    if len(reference) == 0:
-        raise ExperimentError(f"{exp.root}: no run has a valid design yet")
-    runs, curves = [], {}
-    for algo, seed, s in summaries:
-        vals = M.front_metrics(s.front, reference)
-        curves.setdefault(algo, {})[str(seed)] = hypervolume_after_each(s)
-        runs.append({"algo": algo, "seed": seed, "run": str(s.path.relative_to(exp.root)),
-                     "episodes_done": s.episodes_done, "complete": s.complete,
-                     "front_size": int(len(s.front)), **vals, "compute_s": s.compute_s,
-                     "front": s.front.tolist()})
-    summary = {}
-    for algo in dict.fromkeys(r["algo"] for r in runs):
-        mine = [r for r in runs if r["algo"] == algo]
-        summary[algo] = {k: _stats([r[k] for r in mine]) for k in (*METRIC_NAMES, "hv_min_ref")}
-        summary[algo]["runs"] = len(mine)
-        summary[algo]["compute_s"] = _stats([r["compute_s"] for r in mine])
-    best = {}
-    for k in (*METRIC_NAMES, "hv_min_ref"):
-        key = (lambda a: summary[a][k]["mean"]) if LOWER_IS_BETTER[k] else (
-            lambda a: -summary[a][k]["mean"])
-        best[k] = min(summary, key=key)
-    incomplete = [r["run"] for r in runs if not r["complete"]]
-    missing = [f"{a}-s{s}" for a, s in spec.planned()
-               if not any(r["algo"] == a and r["seed"] == s for r in runs)]
-    return {"combo": spec.combo, "objectives": list(spec.tasks),
-            "episodes": spec.episodes if upto is None else upto,
-            "seeds": list(spec.seeds), "preset": spec.preset, "upto": upto,
-            "skipped": spec.skipped(), "reference_point": [0.0] * m,
-            "reference_rule": REFERENCE_RULE, "reference_front": reference.tolist(),
-            "runs": runs, "summary": summary, "best": best,
-            "incomplete": incomplete, "missing": missing, "hv_curves": curves}
-
-
-def json_safe(obj):
-    """The metrics with inf/NaN (an empty front's distances) as null: strict JSON for any reader."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_safe(v) for v in obj]
-    return obj
-
-
-def _fmt(v: float) -> str:
-    if not math.isfinite(v):
-        return "∞"
-    return f"{v:.4g}" if abs(v) < 1000 else f"{v:.1f}"
-
-
-def table_markdown(res: dict) -> str:
-    algos = list(res["summary"])
-    cut = "" if res.get("upto") is None else " (each run cut at this budget)"
-    lines = [f"# {res['combo']}: {', '.join(res['objectives'])}", "",
-             f"{res['episodes']} episodes per run{cut}, seeds {', '.join(map(str, res['seeds']))}, "
-             f"planner preset `{res['preset']}`. Reference set: {len(res['reference_front'])} "
-             "designs (Pareto front of the union of all runs).", ""]
-    if res["incomplete"] or res["missing"]:
-        lines += [f"**Preliminary**: incomplete runs {', '.join(res['incomplete']) or '-'}; "
-                  f"not started {', '.join(res['missing']) or '-'}.", ""]
-    cols = ["hv", "gd", "igd", "igd_plus"]
-    lines.append("| algorithm | runs | " + " | ".join(LABELS[c] for c in cols) + " | compute / run |")
-    lines.append("|---|---|" + "---|" * len(cols) + "---|")
-    for a in algos:
-        s = res["summary"][a]
-        cells = []
-        for c in cols:
-            text = f"{_fmt(s[c]['mean'])} ± {_fmt(s[c]['std'])}"
-            cells.append(f"**{text}**" if res["best"][c] == a and len(algos) > 1 else text)
-        lines.append(f"| {a} | {s['runs']} | " + " | ".join(cells)
-                     + f" | {s['compute_s']['mean'] / 60:.1f} min |")
-    for a, why in res["skipped"].items():
-        lines.append(f"| {a} | 0 | skipped: {why} |" + " |" * len(cols))
-    lines += ["", "Per run:", "",
-              "| run | episodes | front | HV | GD | IGD | IGD+ | compute |",
-              "|---|---|---|---|---|---|---|---|"]
-    for r in res["runs"]:
-        lines.append(f"| {r['run']} | {r['episodes_done']} | {r['front_size']} | {_fmt(r['hv'])} | "
-                     f"{_fmt(r['gd'])} | {_fmt(r['igd'])} | {_fmt(r['igd_plus'])} | "
-                     f"{r['compute_s'] / 60:.1f} min |")
-    lines += ["", res["reference_rule"], ""]
-    return "\n".join(lines)
-
-
-def results_dir(exp: Experiment, res: dict) -> Path:
-    """Where a result set lives: the experiment itself, or ``upto-K/`` for an equal-budget cut."""
-    return exp.root if res.get("upto") is None else exp.root / f"upto-{res['upto']}"
-
-
-def write_results(exp: Experiment, res: dict, plots: bool = True) -> list[Path]:
-    root = results_dir(exp, res)
-    root.mkdir(parents=True, exist_ok=True)
-    out = []
-    (root / "metrics.json").write_text(json.dumps(json_safe(res), indent=1, allow_nan=False) + "\n")
-    out.append(root / "metrics.json")
-    (root / "table.md").write_text(table_markdown(res))
-    out.append(root / "table.md")
-    with (root / "table.csv").open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["algorithm", "runs"] + [f"{k}_{s}" for k in (*METRIC_NAMES, "hv_min_ref")
-                                            for s in ("mean", "std", "min", "max")] + ["compute_s_mean"])
-        for a, s in res["summary"].items():
-            w.writerow([a, s["runs"]] + [s[k][x] for k in (*METRIC_NAMES, "hv_min_ref")
-                                         for x in ("mean", "std", "min", "max")]
-                       + [s["compute_s"]["mean"]])
-    out.append(root / "table.csv")
-    if plots:
-        out += write_plots(exp, res)
-    return out
-
-
-def algorithm_fronts(res: dict) -> dict[str, np.ndarray]:
-    """Each algorithm's front: the non-dominated points of the union of its seeds' fronts."""
-    m = len(res["objectives"])
-    per: dict[str, list[np.ndarray]] = {}
-    for r in res["runs"]:
-        per.setdefault(r["algo"], []).append(np.array(r["front"], dtype=float).reshape(-1, m))
-    return {a: M.reference_front(fs) for a, fs in per.items()}
-
-
-def write_plots(exp: Experiment, res: dict) -> list[Path]:
-    from .plots import plot_fronts, plot_hypervolume
-    d = results_dir(exp, res) / "plots"
-    d.mkdir(exist_ok=True)
-    reference = np.array(res["reference_front"], dtype=float)
-    title = f"{res['combo']}: {res['episodes']} episodes, seeds {', '.join(map(str, res['seeds']))}"
-    paths = plot_fronts(algorithm_fronts(res), reference, res["objectives"], d / "front", title=title)
-    curves = {a: [np.asarray(c) for c in per_seed.values()] for a, per_seed in res["hv_curves"].items()}
-    paths += plot_hypervolume(curves, d / "hypervolume", title=title,
-                              ylabel="hypervolume (reference point: origin)")
-    return paths
-
+# The metrics, the tables and the plots live in results.py (one typed MetricsResult that every
+# reader shares); their names stay importable from here for the callers that know them by it.
+from .results import (  # noqa: E402
+    AlgorithmSummary,
+    MetricsFileError,
+    MetricsResult,
+    RunMetrics,
+    Stat,
+    algorithm_fronts,
+    compute_metrics,
+    json_safe,
+    results_dir,
+    table_markdown,
+    write_plots,
+    write_results,
+)
 
 __all__ = ["json_safe", "CompareSpec", "Experiment", "ExperimentError", "RunError", "compute_metrics",
-           "table_markdown", "write_results", "write_plots", "algorithm_fronts", "REFERENCE_RULE"]
+           "table_markdown", "write_results", "write_plots", "algorithm_fronts", "results_dir",
+           "REFERENCE_RULE", "MetricsResult", "RunMetrics", "AlgorithmSummary", "Stat",
+           "MetricsFileError"]

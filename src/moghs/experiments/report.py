@@ -26,6 +26,8 @@ from typing import Callable
 import numpy as np
 
 from . import metrics as M
+from .plots import Plot, plot_comparison
+from .results import LABELS, METRIC_NAMES, RUN_RULE, SHORT_LABELS, MetricsResult, compute_metrics
 from .runs import RunSummary, hypervolume_after_each, invalid_reward, read_run
 from .store import RunError, RunStore
 
@@ -198,12 +200,12 @@ class Source:
     title: str
     objectives: list[str]
     runs: list[tuple[str, RunSummary]]  # label -> summary
-    metrics: dict | None  # compare.compute_metrics output (experiments)
+    metrics: MetricsResult | None  # experiments only
     reference: np.ndarray
 
 
 def _load(path: Path) -> Source:
-    from .compare import Experiment, ExperimentError, compute_metrics
+    from .compare import Experiment, ExperimentError
     if (path / "compare.json").is_file():
         try:
             exp = Experiment.open(path)
@@ -211,8 +213,8 @@ def _load(path: Path) -> Source:
         except ExperimentError as exc:
             raise ReportError(str(exc)) from None
         runs = [(f"{a} s{s}", summ) for a, s, summ in exp.summaries()]
-        return Source("experiment", f"{res['combo']}: {', '.join(res['objectives'])}",
-                      list(res["objectives"]), runs, res, np.array(res["reference_front"], dtype=float))
+        return Source("experiment", f"{res.combo}: {', '.join(res.objectives)}",
+                      list(res.objectives), runs, res, res.reference_front)
     try:
         s = read_run(path)
     except RunError as exc:
@@ -223,26 +225,41 @@ def _load(path: Path) -> Source:
 
 
 # -- plots -------------------------------------------------------------------
-def _plots(src: Source, out: Path) -> dict[str, str]:
-    from .plots import plot_fronts, plot_hypervolume
-    d = out / "plots"
-    d.mkdir(parents=True, exist_ok=True)
-    per_algo: dict[str, list[np.ndarray]] = {}
-    curves: dict[str, list[np.ndarray]] = {}
-    for label, s in src.runs:
-        algo = s.settings["algo"]
-        per_algo.setdefault(algo, []).append(s.front)
-        if src.metrics is None:  # an experiment's metrics already hold the curves
-            curves.setdefault(algo, []).append(np.array(hypervolume_after_each(s)))
-    if src.metrics is not None:
-        curves = {a: [np.asarray(c) for c in per_seed.values()]
-                  for a, per_seed in src.metrics["hv_curves"].items()}
-    fronts = {a: M.reference_front(fs) for a, fs in per_algo.items()}
-    plot_fronts(fronts, src.reference, src.objectives, d / "front", title=src.title)
-    plot_hypervolume(curves, d / "hypervolume", title=src.title,
-                     ylabel="hypervolume (reference point: origin)")
-    return {"front": "plots/front.png", "front_svg": "plots/front.svg",
-            "hv": "plots/hypervolume.png", "hv_svg": "plots/hypervolume.svg"}
+def _plots(src: Source, out: Path) -> list[Plot]:
+    if src.metrics is not None:  # an experiment's metrics already hold its fronts and curves
+        fronts, curves = src.metrics.algorithm_fronts(), src.metrics.curves()
+    else:
+        (_, s), = src.runs
+        fronts = {s.settings["algo"]: s.front}
+        curves = {s.settings["algo"]: [np.asarray(hypervolume_after_each(s), dtype=float)]}
+    return plot_comparison(fronts, src.reference, src.objectives, curves, out / "plots",
+                           title=src.title)
+
+
+def _figures_html(plots: list[Plot], src: Source, out: Path) -> str:
+    m = len(src.objectives)
+    shape = {2: "", 3: ": a 3-D view and the three pairwise projections"}.get(
+        m, f": every pair of the {m} objectives")
+    what = (f"Pareto front per algorithm (union over seeds) and the reference front "
+            f"({len(src.reference)} designs)" if src.kind == "experiment"
+            else f"The run's Pareto front ({len(src.reference)} designs)")
+    captions = {
+        "front": (f"{what}{shape}; the staircase is the boundary of what the "
+                  f"{'reference ' if src.kind == 'experiment' else ''}front attains.",
+                  "Pareto fronts"),
+        "parallel": (f"The same fronts in parallel coordinates: one line per design across all "
+                     f"{m} objectives, each axis from its minimum to its maximum.",
+                     "Pareto fronts in parallel coordinates"),
+        "hv": ("Hypervolume (reference point: origin) after each episode: mean and min–max "
+               "over seeds.", "hypervolume against episodes"),
+    }
+    html_ = []
+    for fig in plots:
+        caption, alt = captions[fig.key]
+        png, svg = (p.relative_to(out).as_posix() for p in fig.paths)
+        html_.append(f'<figure><a href="{_e(svg)}"><img id="{fig.key}-plot" src="{_e(png)}" '
+                     f'alt="{_e(alt)}"></a><figcaption>{_e(caption)}</figcaption></figure>')
+    return "\n".join(html_)
 
 
 # -- HTML --------------------------------------------------------------------
@@ -274,46 +291,66 @@ def _num(v: float) -> str:
     return f"{v:.4g}"
 
 
+def _objectives_html(src: Source) -> str:
+    """The best value each algorithm reached in every objective, and the reference front's.
+
+    With four or more objectives the plots only show projections; this table
+    states every objective's extreme outright.
+    """
+    fronts = src.metrics.algorithm_fronts() if src.metrics is not None else {}
+    rows = [*fronts.items(), ("reference front", src.reference)]
+    head = "".join(f"<th>best {_e(o)}</th>" for o in src.objectives)
+    body = []
+    for label, front in rows:
+        best = front.max(axis=0) if len(front) else [None] * len(src.objectives)
+        body.append(f"<tr><td>{_e(label)}</td><td>{len(front)}</td>"
+                    + "".join(f"<td>{_num(b)}</td>" for b in best) + "</tr>")
+    return (f"<table id='objectives'><tr><th>front</th><th>designs</th>{head}</tr>"
+            f"{''.join(body)}</table>")
+
+
 def _metrics_html(src: Source) -> str:
     if src.metrics is not None:
         res = src.metrics
-        cols = [("hv", "HV ↑"), ("gd", "GD ↓"), ("igd", "IGD ↓"), ("igd_plus", "IGD+ ↓")]
+        best = res.best
+        several = len(res.summary) > 1
         rows = []
-        for algo, s in res["summary"].items():
+        for algo, s in res.summary.items():
             cells = "".join(
-                f'<td class="{"best" if res["best"][c] == algo and len(res["summary"]) > 1 else ""}">'
-                f'{_num(s[c]["mean"])} ± {_num(s[c]["std"])}</td>' for c, _ in cols)
-            rows.append(f"<tr><td>{_e(algo)}</td><td>{s['runs']}</td>{cells}"
-                        f"<td>{s['compute_s']['mean'] / 60:.1f} min</td></tr>")
-        for algo, why in res["skipped"].items():
-            rows.append(f"<tr><td>{_e(algo)}</td><td>0</td><td colspan='5'>skipped: {_e(why)}</td></tr>")
-        head = "".join(f"<th>{_e(lab)}</th>" for _, lab in cols)
+                f'<td class="{"best" if best[c] == algo and several else ""}">'
+                f"{s.stats[c].text(_num)}</td>" for c in METRIC_NAMES)
+            rows.append(f"<tr><td>{_e(algo)}</td><td>{s.runs}</td>{cells}"
+                        f"<td>{s.compute_s.mean / 60:.1f} min</td></tr>")
+        for algo, why in res.skipped.items():
+            rows.append(f"<tr><td>{_e(algo)}</td><td>0</td>"
+                        f"<td colspan='{len(METRIC_NAMES) + 1}'>skipped: {_e(why)}</td></tr>")
+        head = "".join(f"<th>{_e(LABELS[c])}</th>" for c in METRIC_NAMES)
         prelim = ""
-        if res["incomplete"] or res["missing"]:
-            prelim = (f"<p class='note'>Preliminary: incomplete runs {_e(', '.join(res['incomplete']) or '–')}; "
-                      f"not started {_e(', '.join(res['missing']) or '–')}.</p>")
+        if res.preliminary:
+            prelim = (f"<p class='note'>Preliminary: incomplete runs {_e(', '.join(res.incomplete) or '–')}; "
+                      f"not started {_e(', '.join(res.missing) or '–')}.</p>")
         per_run = "".join(
-            f"<tr><td>{_e(r['run'])}</td><td>{r['episodes_done']}</td><td>{r['front_size']}</td>"
-            f"<td>{_num(r['hv'])}</td><td>{_num(r['gd'])}</td><td>{_num(r['igd'])}</td>"
-            f"<td>{_num(r['igd_plus'])}</td></tr>" for r in res["runs"])
+            f"<tr><td>{_e(r.run)}</td><td>{r.episodes_done}</td><td>{r.front_size}</td>"
+            + "".join(f"<td>{_num(r.metric(c))}</td>" for c in METRIC_NAMES) + "</tr>"
+            for r in res.runs)
+        run_head = "".join(f"<th>{_e(SHORT_LABELS[c])}</th>" for c in METRIC_NAMES)
         return (f"{prelim}<table id='metrics'><tr><th>algorithm</th><th>runs</th>{head}"
                 f"<th>compute / run</th></tr>{''.join(rows)}</table>"
                 f"<details><summary>Per run</summary><table><tr><th>run</th><th>episodes</th>"
-                f"<th>front</th><th>HV</th><th>GD</th><th>IGD</th><th>IGD+</th></tr>{per_run}"
-                f"</table></details>"
-                f"<p class='rule'>{_e(res['reference_rule'])}</p>")
+                f"<th>front</th>{run_head}</tr>{per_run}</table></details>"
+                f"<h3>Best value per objective</h3>{_objectives_html(src)}"
+                f"<p class='rule'>{_e(res.reference_rule)}</p>")
     (label, s), = src.runs
     best = s.front.max(axis=0) if len(s.front) else [float("nan")] * len(src.objectives)
     cells = "".join(f"<td>{_num(b)}</td>" for b in best)
     head = "".join(f"<th>best {_e(o)}</th>" for o in src.objectives)
     state = "complete" if s.complete else "in progress or interrupted"
-    from .compare import REFERENCE_RULE
     return (f"<table id='metrics'><tr><th>run</th><th>episodes</th><th>front</th><th>HV ↑</th>{head}"
             f"<th>compute</th></tr><tr><td>{_e(label)}</td>"
             f"<td>{s.episodes_done} / {s.settings['episodes']} ({state})</td><td>{len(s.front)}</td>"
             f"<td>{_num(M.hypervolume(s.front) if len(s.front) else 0.0)}</td>{cells}"
             f"<td>{s.compute_s / 60:.1f} min</td></tr></table>"
-            f"<p class='rule'>{_e(REFERENCE_RULE.split(' GD, IGD')[0])}</p>")
+            f"<p class='rule'>{_e(RUN_RULE)}</p>")
 
 
 def _card_html(card: Card, objectives: list[str], kind: str = "pareto") -> str:
@@ -353,17 +390,53 @@ def write_report(source: str | Path, out: str | Path, videos: bool = True, max_c
     """Write ``out/index.html`` (and its files) for a run or experiment directory.
 
     At most ``max_cards`` Pareto designs get a card; a front smaller than
-    ``min_cards`` is followed by runners-up up to that number.
+    ``min_cards`` is followed by runners-up up to that number. A directory
+    that cannot be written (read-only, full disk, a file in the way) is a
+    :class:`ReportError` naming the path and the system's reason.
     """
     source, out = Path(source), Path(out)
-    # Only a directory this function wrote (it leaves report.json) is overwritten.
-    if out.exists() and not (out / "report.json").exists() and any(out.iterdir()):
-        raise ReportError(f"{out} exists and is not a moghs report directory; choose another -o")
+    try:
+        _check_out(out)
+    except OSError as exc:
+        raise ReportError(_write_error(out, exc)) from None
     src = _load(source)
+    try:
+        return _write(src, source, out, videos, max_cards, threads, log, min_cards)
+    except OSError as exc:
+        raise ReportError(_write_error(out, exc)) from None
+
+
+def _check_out(out: Path) -> None:
+    """Only a directory this module wrote (it holds report.json) is overwritten."""
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise ReportError(f"{out} is a file, not a directory; choose another -o")
+    if not (out / "report.json").exists() and any(out.iterdir()):
+        raise ReportError(f"{out} exists and is not a moghs report directory; choose another -o")
+
+
+def _write_error(out: Path, exc: OSError) -> str:
+    where = f" ({exc.filename})" if exc.filename and Path(exc.filename) != out else ""
+    return f"cannot write the report to {out}: {exc.strerror or exc}{where}"
+
+
+def _report_json(source: Path, src: Source, cards: list[Card], extra: list[Card]) -> str:
+    return json.dumps(
+        {"source": str(source), "kind": src.kind, "objectives": src.objectives,
+         "cards": [dataclasses.asdict(c) | {"settings": None} for c in cards],
+         "runners_up": [dataclasses.asdict(c) | {"settings": None} for c in extra]}, indent=1) + "\n"
+
+
+def _write(src: Source, source: Path, out: Path, videos: bool, max_cards: int, threads: int,
+           log: Callable[[str], None], min_cards: int) -> Path:
     if out.exists():  # an earlier report of the same kind: replace its files
         for sub in ("designs", "plots"):
             shutil.rmtree(out / sub, ignore_errors=True)
     out.mkdir(parents=True, exist_ok=True)
+    # report.json first (without cards yet): a report cut short by a full disk or Ctrl-C is
+    # still recognised as ours, so running the command again rewrites it in place.
+    (out / "report.json").write_text(_report_json(source, src, [], []))
     log("plots")
     plots = _plots(src, out)
     candidates = _cards_from_runs(src.runs, src.reference)
@@ -377,8 +450,10 @@ def write_report(source: str | Path, out: str | Path, videos: bool = True, max_c
         log(f"runner-up {k + 1}/{len(extra)}: {card.key}")
         _render_card(card, out, videos, threads, log)
     settings = src.runs[0][1].settings
+    scored = ("mock evaluator" if settings.get("evaluator") == "mock"
+              else f"planner preset {settings.get('preset')}")
     subtitle = (f"{_e(src.kind)} <code>{_e(source)}</code> · grammar {_e(settings.get('grammar'))} · "
-                f"planner preset {_e(settings.get('preset'))} · {len(src.runs)} run(s)")
+                f"{_e(scored)} · {len(src.runs)} run(s)")
     shown = "" if len(cards) == len(candidates) else f" ({len(cards)} of {len(candidates)} shown)"
     page = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>moghs report: {_e(src.title)}</title>
@@ -388,18 +463,12 @@ def write_report(source: str | Path, out: str | Path, videos: bool = True, max_c
 <h1>{_e(src.title)}</h1><p class="sub">{subtitle}</p>
 <h2>Metrics</h2>{_metrics_html(src)}
 <h2>Pareto fronts</h2><div class="plots">
-<figure><a href="{plots['front_svg']}"><img id="front-plot" src="{plots['front']}" alt="Pareto fronts"></a>
-<figcaption>Pareto front per algorithm (union over seeds) and the reference front ({len(src.reference)} designs).</figcaption></figure>
-<figure><a href="{plots['hv_svg']}"><img id="hv-plot" src="{plots['hv']}" alt="hypervolume against episodes"></a>
-<figcaption>Hypervolume (reference point: origin) after each episode: mean and min–max over seeds.</figcaption></figure></div>
+{_figures_html(plots, src, out)}</div>
 <h2>Pareto designs{shown}</h2><div class="cards">{''.join(_card_html(c, src.objectives) for c in cards)}</div>
 {_runner_up_html(extra, src.objectives)}
 <p class="rule">Generated by moghs. Motions are re-planned with each design's recorded seed and the run's planner preset, then replayed.</p>
 </body></html>
 """
     (out / "index.html").write_text(page)
-    (out / "report.json").write_text(json.dumps(
-        {"source": str(source), "kind": src.kind, "objectives": src.objectives,
-         "cards": [dataclasses.asdict(c) | {"settings": None} for c in cards],
-         "runners_up": [dataclasses.asdict(c) | {"settings": None} for c in extra]}, indent=1) + "\n")
+    (out / "report.json").write_text(_report_json(source, src, cards, extra))
     return out / "index.html"
