@@ -83,17 +83,14 @@ def warnings_as_lines(fn, *args):
 def run_evaluate(args) -> int:
     from moghs.config import ConfigError, check_parallelism, check_seed, parse_overrides
     from moghs.control.config import planner_preset
-    from moghs.tasks import TASKS, UnknownTaskError, get_task
+    from moghs.errors import MoghsError
+    from moghs.tasks import get_task, parse_task_list
     from moghs.tasks.evaluate import evaluate_design
 
-    names = [n.strip() for n in args.tasks.split(",") if n.strip()]
-    if not names:
-        raise UserError("--task needs at least one task name")
-    for n in names:
-        if n not in TASKS:
-            raise UserError(str(UnknownTaskError(n)))
-    if len(set(names)) != len(names):
-        raise UserError("a task is named twice in --task")
+    try:
+        names = list(parse_task_list(args.tasks))
+    except MoghsError as exc:
+        raise UserError(f"--task: {exc}") from None
     check_seed("--seed", args.seed)
     try:
         planner = warnings_as_lines(planner_preset, args.preset, parse_overrides(args.overrides))

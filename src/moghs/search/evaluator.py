@@ -2,19 +2,16 @@
 
 Algorithms only see the :class:`Evaluator` interface: give it a request (rule
 sequence, key, one seed per objective), get an outcome. Backends decide
-where the work runs: :class:`TaskEvaluator` runs the planner tasks of one
-design in parallel worker processes that live as long as the search (spawning
-a process per evaluation would cost more than a design-only evaluation);
+where the work runs: :class:`TaskEvaluator` scores a design as ``moghs evaluate``
+does, with the planner tasks in worker processes that live as long as the search;
 :class:`MockEvaluator` is a cheap deterministic stand-in for tests and speed
 measurements. A distributed backend (Ray) implements the same two methods.
 """
 
 from __future__ import annotations
 
-import concurrent.futures as futures
 import dataclasses
 import hashlib
-import multiprocessing
 import os
 import time
 from typing import Protocol, Sequence
@@ -55,71 +52,38 @@ class Evaluator(Protocol):
     def close(self) -> None: ...
 
 
-def _evaluate_task(args):
-    from moghs.grammar import load_grammar
-    from moghs.robot.links import build_normalized_robot
-    from moghs.robot.presim import presimulate
-    from moghs.tasks import get_task
-    grammar_source, rules, task_name, seed, planner, threads = args
-    robot = build_normalized_robot(load_grammar(grammar_source).derive(rules))
-    result = get_task(task_name).evaluate(robot, presimulate(robot), seed, planner, threads)
-    return result.reward, result.reason, result.seconds, result.physics_steps
-
-
 class TaskEvaluator:
-    """The real objectives: registered tasks, planner tasks in worker processes."""
+    """The real objectives: registered tasks, scored by the same code path as
+    ``moghs evaluate`` (:func:`moghs.tasks.evaluate_design`), with planner tasks in
+    worker processes that live as long as the search."""
 
     def __init__(self, objectives: Sequence[str], grammar_source: str | None = None,
                  planner: PlannerConfig = PlannerConfig(), workers: int = 0):
+        from moghs.grammar import load_grammar
         from moghs.tasks import get_task
+        from moghs.tasks.evaluate import TaskPool
         self.objectives = tuple(objectives)
         self.tasks = [get_task(n) for n in self.objectives]
         self.grammar_source = grammar_source or "terrestrial"
+        self.grammar = load_grammar(self.grammar_source)
         self.planner = planner
         self.workers = workers if workers > 0 else (os.cpu_count() or 1)
-        self._planned = [i for i, t in enumerate(self.tasks) if t.kind == "mpc"]
-        self._pool = None
-
-    def _executor(self):
-        if self._pool is None and self._planned:
-            n = max(1, min(self.workers, len(self._planned)))
-            self._pool = futures.ProcessPoolExecutor(max_workers=n,
-                                                     mp_context=multiprocessing.get_context("spawn"))
-        return self._pool
+        planned = sum(1 for t in self.tasks if t.kind == "mpc")
+        self._pool = TaskPool(min(self.workers, planned)) if planned else None
 
     def evaluate(self, request: EvalRequest) -> EvalOutcome:
-        from moghs.grammar import load_grammar
-        from moghs.robot.links import build_normalized_robot
-        from moghs.robot.presim import presimulate
+        from moghs.tasks import evaluate_design
         start = time.perf_counter()
-        threads = max(1, self.workers // max(1, len(self._planned)))
-        rewards: list = [None] * len(self.tasks)
-        reasons: list = [None] * len(self.tasks)
-        steps = 0
-        pending = {}
-        if self._planned:
-            pool = self._executor()
-            for i in self._planned:
-                args = (self.grammar_source, tuple(request.rules), self.objectives[i],
-                        request.seeds[i], self.planner, threads)
-                pending[i] = pool.submit(_evaluate_task, args)
-        others = [i for i in range(len(self.tasks)) if i not in pending]
-        if others:
-            robot = build_normalized_robot(load_grammar(self.grammar_source).derive(request.rules))
-            pre = presimulate(robot)
-            for i in others:
-                r = self.tasks[i].evaluate(robot, pre, request.seeds[i], self.planner, 1)
-                rewards[i], reasons[i] = r.reward, r.reason
-                steps += r.physics_steps
-        for i, fut in pending.items():
-            rewards[i], reasons[i], _, s = fut.result()
-            steps += s
-        return EvalOutcome(rewards, reasons, time.perf_counter() - start, steps)
+        results = evaluate_design(request.rules, self.objectives, self.grammar, request.seeds,
+                                  self.planner, self.workers,
+                                  pool=self._pool.executor() if self._pool else None)
+        return EvalOutcome([r.reward if r.valid else None for r in results],
+                           [r.reason for r in results], time.perf_counter() - start,
+                           sum(r.physics_steps for r in results))
 
     def close(self) -> None:
         if self._pool is not None:
-            self._pool.shutdown(cancel_futures=True)
-            self._pool = None
+            self._pool.close()
 
 
 class MockEvaluator:

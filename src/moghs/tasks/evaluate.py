@@ -8,6 +8,7 @@ design-only tasks are computed in-process.
 from __future__ import annotations
 
 import concurrent.futures as futures
+import contextlib
 import multiprocessing
 import os
 import time
@@ -111,11 +112,12 @@ def _run_one(args) -> TaskResult:
 
 
 def evaluate_design(rules: Sequence[int], task_names: Sequence[str], grammar: Grammar | None = None,
-                    seed: int = 0, planner: PlannerConfig = PlannerConfig(), threads: int = 0,
-                    task_overrides: dict[str, dict] | None = None,
+                    seed: int | Sequence[int] = 0, planner: PlannerConfig = PlannerConfig(),
+                    threads: int = 0, task_overrides: dict[str, dict] | None = None,
                     inputs: Mapping[str, Inputs] | None = None,
                     parallel: bool = True, *, max_rules: int = MAX_RULES,
-                    max_nodes: int = MAX_NODES) -> list[TaskResult]:
+                    max_nodes: int = MAX_NODES,
+                    pool: futures.Executor | None = None) -> list[TaskResult]:
     """Evaluate a rule sequence on each task, in the order given.
 
     An incomplete or self-colliding design is invalid for every task (no
@@ -126,7 +128,8 @@ def evaluate_design(rules: Sequence[int], task_names: Sequence[str], grammar: Gr
     """
     start = time.perf_counter()
     grammar = grammar or load_grammar()
-    check_seed("seed", seed)
+    for s in ([seed] if isinstance(seed, (int, np.integer)) else seed):
+        check_seed("seed", s)
     for name in task_names:  # fail fast on names before any work
         get_task(name, **(task_overrides or {}).get(name, {}))
     inputs = {n: _MappedInputs(v, open_inputs(v)) if isinstance(v, (str, os.PathLike)) else v
@@ -141,25 +144,40 @@ def evaluate_design(rules: Sequence[int], task_names: Sequence[str], grammar: Gr
         pairs = ", ".join(f"{a}-{b}" for a, b in pre.colliding_links)
         return invalid_results(task_names, f"self-collision (links {pairs})", time.perf_counter() - start)
     return evaluate_robot(robot, pre, task_names, seed, planner, threads, task_overrides, inputs,
-                          parallel)
+                          parallel, pool)
 
 
-def evaluate_robot(robot, pre, task_names, seed=0, planner=PlannerConfig(), threads=0,
-                   task_overrides=None, inputs=None, parallel=True) -> list[TaskResult]:
-    """Score a built robot on each task; ``inputs`` as for :func:`evaluate_design`."""
-    check_seed("seed", seed)
+def evaluate_robot(robot, pre, task_names, seed: int | Sequence[int] = 0, planner=PlannerConfig(),
+                   threads=0, task_overrides=None, inputs=None, parallel=True,
+                   pool: futures.Executor | None = None) -> list[TaskResult]:
+    """Score a built robot on each task; ``inputs`` as for :func:`evaluate_design`.
+
+    ``seed`` is one seed for every task, or one per task (a search draws one per
+    objective). Planner tasks run in ``pool`` when given (a search keeps one
+    :class:`TaskPool` for its whole run, since starting processes per design would
+    cost more than a design-only evaluation), else in a pool made for this call when
+    there are several, else here; the threads are shared out among them.
+    """
+    seeds = [seed] * len(task_names) if isinstance(seed, (int, np.integer)) else list(seed)
+    if len(seeds) != len(task_names):
+        raise ValueError(f"{len(seeds)} seeds for {len(task_names)} tasks")
+    for s in seeds:
+        check_seed("seed", s)
     task_overrides = task_overrides or {}
     kinds = {n: get_task(n, **task_overrides.get(n, {})).kind for n in task_names}
     planned = [n for n in task_names if kinds[n] == "mpc"]
     inputs = _replay_inputs(inputs or {}, robot.dof, planner.episode_len, planned)
     total = default_threads(check_parallelism("threads", threads) or planner.threads)
     per_task = max(1, total // max(1, len(planned)))
-    jobs = {n: (n, task_overrides.get(n, {}), robot, pre, seed, planner,
-                per_task if n in planned else 1, inputs.get(n)) for n in task_names}
+    jobs = {n: (n, task_overrides.get(n, {}), robot, pre, s, planner,
+                per_task if n in planned else 1, inputs.get(n))
+            for n, s in zip(task_names, seeds)}
     results: dict[str, TaskResult] = {}
-    if parallel and len(planned) > 1:
-        ctx = multiprocessing.get_context("spawn")
-        with futures.ProcessPoolExecutor(max_workers=len(planned), mp_context=ctx) as pool:
+    if planned and (pool is not None or (parallel and len(planned) > 1)):
+        with contextlib.ExitStack() as stack:
+            if pool is None:
+                pool = stack.enter_context(futures.ProcessPoolExecutor(
+                    max_workers=len(planned), mp_context=multiprocessing.get_context("spawn")))
             running = {n: pool.submit(_run_one, jobs[n]) for n in planned}
             for n in task_names:
                 if n not in running:
@@ -170,6 +188,26 @@ def evaluate_robot(robot, pre, task_names, seed=0, planner=PlannerConfig(), thre
         for n in task_names:
             results[n] = _run_one(jobs[n])
     return [results[n] for n in task_names]
+
+
+class TaskPool:
+    """Worker processes for the planner tasks of many designs, started once (``spawn``:
+    MuJoCo and torch do not survive a fork) and shut down by :meth:`close`."""
+
+    def __init__(self, workers: int):
+        self.workers = max(1, workers)
+        self._pool: futures.ProcessPoolExecutor | None = None
+
+    def executor(self) -> futures.ProcessPoolExecutor:
+        if self._pool is None:
+            self._pool = futures.ProcessPoolExecutor(
+                max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
+        return self._pool
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
+            self._pool = None
 
 
 class _MappedInputs:

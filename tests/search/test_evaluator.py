@@ -1,0 +1,42 @@
+"""The real evaluator in a search: design, height and one planner task (``quick`` preset).
+
+A search scores a design by the same code path as ``moghs evaluate``
+(``moghs.tasks.evaluate_design``), so each stored evaluation must be reproduced
+exactly by calling it with the evaluation's rules and per-objective seeds.
+"""
+
+from __future__ import annotations
+
+import math
+
+from moghs.control.config import planner_preset
+from moghs.grammar import load_grammar
+from moghs.robot.links import build_normalized_robot
+from moghs.search import MemoryRecorder, SearchSettings, build, run_search
+from moghs.tasks import evaluate_design
+
+TASKS = ["design", "height", "flat"]
+
+
+def test_a_search_with_the_real_evaluator_scores_as_evaluate_does():
+    settings = SearchSettings(algo="random", tasks=TASKS, episodes=3, seed=4, preset="quick",
+                              workers=1)
+    settings.validate()
+    algo, evaluator = build(settings)
+    recorder = MemoryRecorder()
+    try:
+        run_search(algo, evaluator, recorder)
+    finally:
+        evaluator.close()
+    evaluations = recorder.evaluations()
+    assert len(evaluations) == 3
+    grammar = load_grammar()
+    for ev in evaluations:
+        assert ev.outcome.valid, ev.outcome.reasons
+        assert all(math.isfinite(r) for r in ev.outcome.rewards)
+        assert ev.outcome.physics_steps > 0  # the planner and the passive episode ran
+        again = evaluate_design(list(ev.rules), TASKS, grammar, seed=list(ev.seeds),
+                                planner=planner_preset("quick"), threads=1)
+        assert [r.reward for r in again] == ev.outcome.rewards
+        links = build_normalized_robot(grammar.derive(list(ev.rules))).links
+        assert ev.outcome.rewards[0] == 10.0 / len(links)
