@@ -1,8 +1,8 @@
 """``moghs compare`` and ``moghs metrics`` (README "Commands").
 
 Bad input must fail before any run starts: exit code 2, one ``moghs: error:`` line on
-stderr, nothing created. One tiny mock experiment (three objectives, so that dweights is
-skipped) runs end to end in-process and is shared by the module. Every test runs in a
+stderr, nothing created. One tiny mock experiment (three objectives, so that ghs, which
+optimises one, skips itself) runs end to end in-process and is shared by the module. Every test runs in a
 temporary working directory, so a default ``--out`` (exp/COMBO) could never land in the
 repository.
 """
@@ -23,7 +23,7 @@ from moghs.experiments.combos import COMBOS  # noqa: E402
 
 TINY = ["--set", "opt_iter=1", "--set", "num_samples=2", "--set", "batch_size=4",
         "--set", "torch_threads=1", "--workers", "1"]
-MOCK = ["compare", "--combo", "mock_a,mock_b,mock_c", "--mock", "--algos", "random,moghs,dweights",
+MOCK = ["compare", "--combo", "mock_a,mock_b,mock_c", "--mock", "--algos", "random,moghs,ghs",
         "--episodes", "3", "--seeds", "2", *TINY, "--quiet"]
 
 
@@ -72,7 +72,7 @@ def experiment(tmp_path_factory):
     (["--combo", "flat,nope"], ["unknown task 'nope'", "known tasks", "flat", "design"]),
     (["--combo", "flat,flat"], ["named twice"]),
     # a mock combo of one objective: refused before running (it used to crash after the runs)
-    (["--combo", "flat-design", "--mock"], ["at least two tasks, got flat-design"]),
+    (["--combo", "flat-design,", "--mock"], ["at least two tasks"]),
     (["--combo", "design-height", "--algos", "moghs,nope"],
      ["unknown algorithm 'nope'", "known algorithms", "random"]),
     (["--combo", "design-height", "--algos", "moghs,moghs"], ["named twice"]),
@@ -143,26 +143,35 @@ def test_metrics_bad_input(capsys, in_tmp_dir):
 def test_compare_end_to_end(experiment):
     exp_dir, code, out, err = experiment
     assert code == 0, err
-    assert "moghs: note: dweights skipped: discrete weights is defined for two objectives" in err
+    assert "moghs: note: ghs skipped: ghs optimises one objective, got 3" in err
     assert "4 runs of 3 episodes" in err
     names = {p.relative_to(exp_dir).as_posix() for p in exp_dir.rglob("*") if p.is_file()}
     assert {"compare.json", "metrics.json", "table.md", "table.csv", "plots/front.png",
             "plots/hypervolume.png"} <= names
     runs = sorted(p.name for p in (exp_dir / "runs").iterdir())
-    assert runs == ["moghs-s0", "moghs-s1", "random-s0", "random-s1"]  # no dweights run
+    assert runs == ["moghs-s0", "moghs-s1", "random-s0", "random-s1"]  # no ghs run
     table = (exp_dir / "table.md").read_text()
     assert table.startswith("# mock_a-mock_b-mock_c: mock_a, mock_b, mock_c")
     # the mock evaluator has no planner: the table says so instead of naming a preset
     assert "3 episodes per run, seeds 0, 1, mock evaluator. Reference set:" in table
     assert "planner preset" not in table
-    assert "| dweights | 0 | skipped: discrete weights" in table
+    assert "| ghs | 0 | skipped: ghs optimises one objective" in table
     assert "| random | 2 |" in table and "| moghs | 2 |" in table
     assert table.strip() in out  # the table is printed too
     res = json.loads((exp_dir / "metrics.json").read_text())
     assert res["evaluator"] == "mock" and res["preset"] == "paper"
     assert list(res["summary"]) == ["random", "moghs"]
-    assert list(res["skipped"]) == ["dweights"]
+    assert list(res["skipped"]) == ["ghs"]
     assert all(r["complete"] for r in res["runs"])
+
+
+def test_a_registered_combo_name_works_with_mock(capsys, in_tmp_dir):
+    code, out, err = run(capsys, "compare", "--combo", "flat-jump-spin", "--mock", "--algos",
+                         "random,dweights", "--episodes", "2", "--seeds", "1", *TINY, "--quiet",
+                         "--out", "e")
+    assert code == 0, err
+    assert "dweights skipped: the paper runs discrete weights on two objectives only" in err
+    assert (in_tmp_dir / "e" / "runs" / "random-s0" / "run.sqlite").is_file()
 
 
 def test_compare_resume_of_a_finished_experiment_redoes_nothing(capsys, experiment):

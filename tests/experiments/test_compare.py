@@ -100,16 +100,22 @@ def test_registered_combos_resolve_to_their_tasks():
                 "flat-spin": ("flat", "spin"), "flat-lowpower": ("flat", "lowpower"),
                 "wall-jump": ("wall", "jump"), "flat-jump-spin": ("flat", "jump", "spin")}
     for name, tasks in expected.items():
-        assert resolve_combo(name) == (name, tasks)
-        assert resolve_combo(f"  {name} ") == (name, tasks)
-    for name, tasks in COMBOS.items():  # every registered combo names registered tasks
-        assert all(t in TASKS for t in tasks), (name, tasks)
+        assert (resolve_combo(name).name, resolve_combo(name).tasks) == (name, tasks)
+        assert resolve_combo(f"  {name} ") == resolve_combo(name)
+        # the mock evaluator takes registered names too
+        assert resolve_combo(name, known_tasks=False).tasks == tasks
+    for name, combo in COMBOS.items():  # every registered combo names registered tasks
+        assert all(t in TASKS for t in combo.tasks), (name, combo)
 
 
 def test_ad_hoc_combo_is_named_after_its_tasks():
-    assert resolve_combo("flat,gap") == ("flat-gap", ("flat", "gap"))
-    assert resolve_combo(" flat , gap ,jump") == ("flat-gap-jump", ("flat", "gap", "jump"))
-    assert resolve_combo("design,height,") == ("design-height", ("design", "height"))
+    def named(text, **kw):
+        c = resolve_combo(text, **kw)
+        return c.name, c.tasks
+    assert named("flat,gap") == ("flat-gap", ("flat", "gap"))
+    assert named(" flat , gap ,jump") == ("flat-gap-jump", ("flat", "gap", "jump"))
+    assert named("design,height,") == ("design-height", ("design", "height"))
+    assert named("m1,m2,m3,m4", known_tasks=False) == ("m1-m2-m3-m4", ("m1", "m2", "m3", "m4"))
 
 
 def test_unknown_combo_names_the_registered_ones():
@@ -141,23 +147,33 @@ def test_register_combo_refuses_to_redefine_a_name():
     register_combo("flat-design", ("flat", "design"))  # the same definition again: fine
     with pytest.raises(ValueError, match="already registered as flat,design"):
         register_combo("flat-design", ("flat", "jump"))
-    assert COMBOS["flat-design"] == ("flat", "design")
+    assert COMBOS["flat-design"].tasks == ("flat", "design")
 
 
 # ------------------------------------------------------------------ the plan
 
-def test_dweights_is_skipped_for_three_objectives_with_a_reason():
-    spec = tiny_spec(tasks=["mock_a", "mock_b", "mock_c"], algos=["moghs", "dweights", "random"])
+def test_the_paper_combo_skips_dweights_for_three_objectives_with_a_reason():
+    spec = tiny_spec(combo="flat-jump-spin", tasks=["flat", "jump", "spin"],
+                     algos=["moghs", "dweights", "random"])
     skipped = spec.skipped()
     assert list(skipped) == ["dweights"]
-    assert "two objectives" in skipped["dweights"] and "3" in skipped["dweights"]
+    assert "two objectives" in skipped["dweights"]
     assert all(a != "dweights" for a, _ in spec.planned())
     spec.validate()  # the rest is runnable
+    # the rule is the combination's, not the algorithm's: three other objectives run it
+    other = tiny_spec(tasks=["mock_a", "mock_b", "mock_c"], algos=["moghs", "dweights", "random"],
+                      episodes=30)
+    assert other.skipped() == {}
+
+
+def test_an_algorithm_that_does_not_fit_is_skipped_with_its_own_reason():
+    spec = tiny_spec(tasks=["mock_a", "mock_b"], algos=["ghs", "random"])
+    assert list(spec.skipped()) == ["ghs"] and "one objective" in spec.skipped()["ghs"]
     two = tiny_spec(algos=["moghs", "dweights", "random"])
     assert two.skipped() == {}
     assert ("dweights", 0) in two.planned()
-    only = tiny_spec(tasks=["mock_a", "mock_b", "mock_c"], algos=["dweights"])
-    with pytest.raises(ConfigError, match="nothing to run.*two objectives"):
+    only = tiny_spec(tasks=["mock_a", "mock_b"], algos=["ghs"])
+    with pytest.raises(ConfigError, match="nothing to run.*one objective"):
         only.validate()
 
 

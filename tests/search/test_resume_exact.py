@@ -71,3 +71,30 @@ def test_the_episode_loop_reproduces_its_recorded_fixture():
         got = [[e.episode, e.key, list(e.rules), list(e.seeds), e.outcome.rewards]
                for e in rec.evaluations()]
         assert got == case["evaluations"], name
+
+
+@pytest.mark.parametrize("algo", ["moghs", "ghs"])
+def test_a_restored_run_knows_every_design_state_by_the_uninterrupted_run_s_route(algo):
+    """The cause of the seed-7 divergence, checked directly: after a restore, every state the
+    uninterrupted run knew at that episode has the same first derivation, so the same graph
+    (node order) and bit-identical features, not only the states on evaluated paths."""
+    import numpy as np
+
+    tasks = ["design"] if algo == "ghs" else ["design", "height"]
+    s = SearchSettings(algo=algo, tasks=tasks, episodes=12, seed=7, evaluator="mock", workers=1,
+                       algo_overrides={"opt_iter": 2, "num_samples": 4, "torch_threads": 1})
+    straight, ev = build(s)
+    recorder = MemoryRecorder()
+    run_search(straight, ev, recorder, stop_after=9)
+    known = dict(straight.space._derivation)
+    assert len(known) > 100  # far more than the states on the nine evaluated paths
+    resumed, ev = build(s)
+    from moghs.search.run import restore
+    from moghs.search.pareto import ParetoArchive
+    assert restore(resumed, recorder, ParetoArchive(len(tasks)), -2.0) == 9
+    for key, rules in known.items():
+        assert resumed.space.derivation(key) == rules, key
+    for key in list(known)[::7]:
+        a = straight.encoder.encode_uncached(straight.space.graph(key))
+        b = resumed.encoder.encode_uncached(resumed.space.graph(key))
+        assert all(np.array_equal(x, y) for x, y in zip(a, b)), key

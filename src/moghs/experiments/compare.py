@@ -11,35 +11,18 @@ when every run is; :func:`compute_metrics` says which runs are incomplete.
 
 from __future__ import annotations
 
-from moghs.errors import MoghsError
-import csv
 import dataclasses
 import json
-import math
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
-
+from moghs.errors import MoghsError
 from moghs.search import SearchSettings
 
-from . import metrics as M
-from .runs import RunSummary, drive, hypervolume_after_each, open_or_create, read_run
+from .runs import RunSummary, drive, open_or_create, read_run
 from .store import RunBusyError, RunError
 
 SPEC_NAME = "compare.json"
-METRIC_NAMES = ("hv", "gd", "igd", "igd_plus")
-LOWER_IS_BETTER = {"hv": False, "hv_min_ref": False, "gd": True, "igd": True, "igd_plus": True}
-LABELS = {"hv": "HV ↑", "hv_min_ref": "HV (min ref) ↑", "gd": "GD ↓", "igd": "IGD ↓",
-          "igd_plus": "IGD+ ↓"}
-REFERENCE_RULE = (
-    "All objectives are maximised. HV: hypervolume with the reference point at the origin; "
-    "points are clipped at the reference point first (max(p, 0) per coordinate), so a point "
-    "with a coordinate at or below 0 adds no volume. GD, IGD, IGD+: Euclidean distances in the "
-    "raw objective space to/from the reference set R, the non-dominated points of the union of "
-    "all runs' Pareto fronts (every algorithm and seed). A design evaluated more than once "
-    "counts with the component-wise best of its evaluations. Mean ± sample standard deviation "
-    "over seeds.")
 
 
 class ExperimentError(MoghsError, ValueError):
@@ -62,11 +45,24 @@ class CompareSpec:
     evaluator: str = "tasks"  # "mock" for tests and speed checks
 
     def skipped(self) -> dict[str, str]:
-        """Algorithms the protocol leaves out for this combination, with the reason."""
+        """Algorithms left out, with the reason: those the combination's protocol leaves out
+        (combos.py), and those that say themselves they do not fit (``Algorithm.check``)."""
+        from moghs.config import ConfigError
+        from moghs.search import algorithm_class
+
+        from .combos import COMBOS
+        combo = COMBOS.get(self.combo)
+        rules = combo.skipped() if combo is not None and combo.tasks == tuple(self.tasks) else {}
         out = {}
-        if "dweights" in self.algos and len(self.tasks) != 2:
-            out["dweights"] = (f"discrete weights is defined for two objectives "
-                               f"({len(self.tasks)} here), as in the paper")
+        for algo in self.algos:
+            if algo in rules:
+                out[algo] = rules[algo]
+                continue
+            config = self.settings(algo, self.seeds[0] if self.seeds else 0).algorithm_config()
+            try:
+                algorithm_class(algo).check(config, tuple(self.tasks))
+            except ConfigError as exc:
+                out[algo] = str(exc)
         return out
 
     def planned(self) -> list[tuple[str, int]]:
@@ -149,7 +145,7 @@ class Experiment:
         for algo, seed in self.spec.planned():
             path, done = self.run_dir(algo, seed), 0
             if (path / "run.sqlite").exists():
-                store = RunStore.open(path)
+                store = RunStore.open(path, readonly=True)
                 done = store.episodes_done()
                 store.close()
             out.append((algo, seed, path, done))
@@ -204,6 +200,10 @@ class Experiment:
 # The metrics, the tables and the plots live in results.py (one typed MetricsResult that every
 # reader shares); their names stay importable from here for the callers that know them by it.
 from .results import (  # noqa: E402
+    LABELS,
+    LOWER_IS_BETTER,
+    METRIC_NAMES,
+    REFERENCE_RULE,
     AlgorithmSummary,
     MetricsFileError,
     MetricsResult,
@@ -220,5 +220,5 @@ from .results import (  # noqa: E402
 
 __all__ = ["json_safe", "CompareSpec", "Experiment", "ExperimentError", "RunError", "compute_metrics",
            "table_markdown", "write_results", "write_plots", "algorithm_fronts", "results_dir",
-           "REFERENCE_RULE", "MetricsResult", "RunMetrics", "AlgorithmSummary", "Stat",
+           "REFERENCE_RULE", "METRIC_NAMES", "LABELS", "LOWER_IS_BETTER", "MetricsResult", "RunMetrics", "AlgorithmSummary", "Stat",
            "MetricsFileError"]
