@@ -154,10 +154,13 @@ def read_only_copy(made_run, tmp_path):
     subprocess.run(["umount", "-l", str(ro)], check=False)
 
 
-def test_reading_commands_open_a_run_on_a_read_only_mount(capsys, read_only_copy):
+def test_reading_commands_open_a_run_on_a_read_only_mount(capsys, read_only_copy, tmp_path):
     code, out, err = run(capsys, "runs", "show", read_only_copy)
     assert code == 0, err
     assert "4 / 4 episodes (complete)" in out
+    code, out, err = run(capsys, "report", read_only_copy, "-o", tmp_path / "rep", "--no-video")
+    assert code == 0, err
+    assert (tmp_path / "rep" / "index.html").is_file()
     assert sorted(p.name for p in read_only_copy.iterdir()) == sorted(
         ["run.sqlite", "designs.csv", "pareto.csv", "run.lock"] if (read_only_copy / "run.lock").exists()
         else ["run.sqlite", "designs.csv", "pareto.csv"])

@@ -62,7 +62,7 @@ def _best_evaluations(path: Path) -> dict[str, tuple[np.ndarray, list[int], list
     evaluations, so objective i is re-planned with the seed that earned value i
     (the first such evaluation on ties).
     """
-    store = RunStore.open(path)
+    store = RunStore.open(path, readonly=True)
     try:
         sentinel = invalid_reward(store.settings)
         best: dict[str, tuple[np.ndarray, list[int], list[int], bool]] = {}
@@ -116,7 +116,7 @@ def _cards_from_runs(runs: list[tuple[str, RunSummary]], front: np.ndarray) -> l
     cards: dict[str, Card] = {}
     on_front = {tuple(np.round(p, 12)) for p in front}
     for label, s in runs:
-        store = RunStore.open(s.path)
+        store = RunStore.open(s.path, readonly=True)
         try:
             members = store.pareto_members()
         finally:
