@@ -15,7 +15,6 @@
         <geom name="geom0" size="0.045 0.075" quat="0.707107 0 0.707107 0" type="capsule" friction="0.81 0 0" rgba="0.45 0.5 0.55 1" mass="0"/>
         <body name="link1" pos="0.075 0 0">
           <inertial pos="0.075 0 0" mass="0.1125" diaginertia="0.000151875 0.000615937 0.000615937"/>
-          <joint name="joint1" axis="1 0 0" limited="false"/>
           <geom name="geom1" size="0.045 0.075" pos="0.075 0 0" quat="0.707107 0 0.707107 0" type="capsule" friction="0.81 0 0" rgba="0.45 0.5 0.55 1" mass="0"/>
           <body name="link2" pos="0.15 0 0">
             <inertial pos="0.075 0 0" mass="0.1125" diaginertia="0.000151875 0.000615937 0.000615937"/>
@@ -33,7 +32,6 @@
   </worldbody>
 
   <contact>
-    <exclude body1="link0" body2="link1"/>
     <exclude body1="link1" body2="link2"/>
     <exclude body1="link2" body2="link3"/>
   </contact>

@@ -10,24 +10,19 @@
     <light name="sun" pos="0 0 3"/>
     <frame name="roboGrammar_frame" quat="0.707107 0.707107 0 0">
       <body name="link0" pos="-0.12 0.0451703 0" quat="0 0 1 0">
-        <inertial pos="0 0 0" mass="0.15" diaginertia="0.0002025 0.00082125 0.00082125"/>
+        <inertial pos="0 0 0" mass="0.45" diaginertia="0.0006075 0.00246375 0.00246375"/>
         <joint name="root" type="free"/>
         <geom name="geom0" size="0.045 0.075" quat="0.707107 0 0.707107 0" type="capsule" friction="0.81 0 0" rgba="0.45 0.5 0.55 1" mass="0"/>
-        <body name="link1" pos="0.075 0 0">
-          <inertial pos="0.075 0 0" mass="0.15" diaginertia="0.0002025 0.00082125 0.00082125"/>
-          <joint name="joint1" axis="1 0 0" limited="false"/>
-          <geom name="geom1" size="0.045 0.075" pos="0.075 0 0" quat="0.707107 0 0.707107 0" type="capsule" friction="0.81 0 0" rgba="0.45 0.5 0.55 1" mass="0"/>
-          <body name="link2" pos="0.15 0 0">
-            <inertial pos="0.075 0 0" mass="0.15" diaginertia="0.0002025 0.00082125 0.00082125"/>
-            <joint name="joint2" axis="1 0 0" limited="false"/>
-            <geom name="geom2" size="0.045 0.075" pos="0.075 0 0" quat="0.707107 0 0.707107 0" type="capsule" friction="0.81 0 0" rgba="0.45 0.5 0.55 1" mass="0"/>
-          </body>
-          <body name="link3" pos="0.075 0 0" quat="0.707107 0 -0.707107 0">
-            <inertial pos="0.05 0 0" mass="0.1" diaginertia="4.16667e-05 0.000208333 0.000208333"/>
-            <geom name="geom3" size="0.025 0.05" pos="0.05 0 0" quat="0.707107 0 0.707107 0" type="capsule" friction="0.81 0 0" rgba="0.45 0.5 0.55 1" mass="0"/>
-            <body name="link5" pos="0.1 0 0" quat="0.866025 0 0 0.5">
+        <body name="link1" quat="0.707107 0 -0.707107 0">
+          <inertial pos="0.05 0 0" mass="0.1" diaginertia="4.16667e-05 0.000208333 0.000208333"/>
+          <geom name="geom1" size="0.025 0.05" pos="0.05 0 0" quat="0.707107 0 0.707107 0" type="capsule" friction="0.81 0 0" rgba="0.45 0.5 0.55 1" mass="0"/>
+          <body name="link3" pos="0.1 0 0" quat="0.866025 0 0 0.5">
+            <inertial pos="0.075 0 0" mass="0.15" diaginertia="6.25e-05 0.00053125 0.00053125"/>
+            <joint name="joint3" limited="false"/>
+            <geom name="geom3" size="0.025 0.075" pos="0.075 0 0" quat="0.707107 0 0.707107 0" type="capsule" friction="0.81 0 0" rgba="0.45 0.5 0.55 1" mass="0"/>
+            <body name="link5" pos="0.15 0 0">
               <inertial pos="0.075 0 0" mass="0.15" diaginertia="6.25e-05 0.00053125 0.00053125"/>
-              <joint name="joint5" limited="false"/>
+              <joint name="joint5" axis="0 1 0" limited="false"/>
               <geom name="geom5" size="0.025 0.075" pos="0.075 0 0" quat="0.707107 0 0.707107 0" type="capsule" friction="0.81 0 0" rgba="0.45 0.5 0.55 1" mass="0"/>
               <body name="link7" pos="0.15 0 0">
                 <inertial pos="0.075 0 0" mass="0.15" diaginertia="6.25e-05 0.00053125 0.00053125"/>
@@ -45,9 +40,9 @@
                       <inertial pos="0.075 0 0" mass="0.15" diaginertia="6.25e-05 0.00053125 0.00053125"/>
                       <joint name="joint13" axis="0 1 0" limited="false"/>
                       <geom name="geom13" size="0.025 0.075" pos="0.075 0 0" quat="0.707107 0 0.707107 0" type="capsule" friction="0.81 0 0" rgba="0.45 0.5 0.55 1" mass="0"/>
-                      <body name="link15" pos="0.15 0 0" quat="0.866025 0 0 -0.5">
+                      <body name="link15" pos="0.15 0 0">
                         <inertial pos="0.075 0 0" mass="0.15" diaginertia="6.25e-05 0.00053125 0.00053125"/>
-                        <joint name="joint15" limited="false"/>
+                        <joint name="joint15" axis="0 1 0" limited="false"/>
                         <geom name="geom15" size="0.025 0.075" pos="0.075 0 0" quat="0.707107 0 0.707107 0" type="capsule" friction="0.81 0 0" rgba="0.45 0.5 0.55 1" mass="0"/>
                       </body>
                     </body>
@@ -56,12 +51,17 @@
               </body>
             </body>
           </body>
-          <body name="link4" pos="0.075 0 0" quat="0.707107 0 0.707107 0">
-            <inertial pos="0.05 0 0" mass="0.1" diaginertia="4.16667e-05 0.000208333 0.000208333"/>
-            <geom name="geom4" size="0.025 0.05" pos="0.05 0 0" quat="0.707107 0 0.707107 0" type="capsule" friction="0.81 0 0" rgba="0.45 0.5 0.55 1" mass="0"/>
-            <body name="link6" pos="0.1 0 0" quat="0.866025 0 0 0.5">
+        </body>
+        <body name="link2" quat="0.707107 0 0.707107 0">
+          <inertial pos="0.05 0 0" mass="0.1" diaginertia="4.16667e-05 0.000208333 0.000208333"/>
+          <geom name="geom2" size="0.025 0.05" pos="0.05 0 0" quat="0.707107 0 0.707107 0" type="capsule" friction="0.81 0 0" rgba="0.45 0.5 0.55 1" mass="0"/>
+          <body name="link4" pos="0.1 0 0" quat="0.866025 0 0 0.5">
+            <inertial pos="0.075 0 0" mass="0.15" diaginertia="6.25e-05 0.00053125 0.00053125"/>
+            <joint name="joint4" axis="0 0 -1" limited="false"/>
+            <geom name="geom4" size="0.025 0.075" pos="0.075 0 0" quat="0.707107 0 0.707107 0" type="capsule" friction="0.81 0 0" rgba="0.45 0.5 0.55 1" mass="0"/>
+            <body name="link6" pos="0.15 0 0">
               <inertial pos="0.075 0 0" mass="0.15" diaginertia="6.25e-05 0.00053125 0.00053125"/>
-              <joint name="joint6" axis="0 0 -1" limited="false"/>
+              <joint name="joint6" axis="0 1 0" limited="false"/>
               <geom name="geom6" size="0.025 0.075" pos="0.075 0 0" quat="0.707107 0 0.707107 0" type="capsule" friction="0.81 0 0" rgba="0.45 0.5 0.55 1" mass="0"/>
               <body name="link8" pos="0.15 0 0">
                 <inertial pos="0.075 0 0" mass="0.15" diaginertia="6.25e-05 0.00053125 0.00053125"/>
@@ -79,9 +79,9 @@
                       <inertial pos="0.075 0 0" mass="0.15" diaginertia="6.25e-05 0.00053125 0.00053125"/>
                       <joint name="joint14" axis="0 1 0" limited="false"/>
                       <geom name="geom14" size="0.025 0.075" pos="0.075 0 0" quat="0.707107 0 0.707107 0" type="capsule" friction="0.81 0 0" rgba="0.45 0.5 0.55 1" mass="0"/>
-                      <body name="link16" pos="0.15 0 0" quat="0.866025 0 0 -0.5">
+                      <body name="link16" pos="0.15 0 0">
                         <inertial pos="0.075 0 0" mass="0.15" diaginertia="6.25e-05 0.00053125 0.00053125"/>
-                        <joint name="joint16" axis="0 0 -1" limited="false"/>
+                        <joint name="joint16" axis="0 1 0" limited="false"/>
                         <geom name="geom16" size="0.025 0.075" pos="0.075 0 0" quat="0.707107 0 0.707107 0" type="capsule" friction="0.81 0 0" rgba="0.45 0.5 0.55 1" mass="0"/>
                       </body>
                     </body>
@@ -96,8 +96,8 @@
   </worldbody>
 
   <contact>
-    <exclude body1="link0" body2="link1"/>
-    <exclude body1="link1" body2="link2"/>
+    <exclude body1="link1" body2="link3"/>
+    <exclude body1="link2" body2="link4"/>
     <exclude body1="link3" body2="link5"/>
     <exclude body1="link4" body2="link6"/>
     <exclude body1="link5" body2="link7"/>
