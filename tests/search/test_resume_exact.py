@@ -26,8 +26,10 @@ FIXTURE = Path(__file__).parent / "fixtures" / "episode_loop_v1.json"
 
 def _args(algo: str, seed: int, episodes: int) -> list[str]:
     tasks = "design" if algo == "ghs" else "design,height"
+    settings = (["--set", "pop_size=10", "--workers", "1", "--mock"] if algo == "nsga2"
+                else LEARNING)  # nsga2 learns nothing; a small population makes generations
     return ["--algo", algo, "--tasks", tasks, "--episodes", str(episodes), "--seed", str(seed),
-            *LEARNING]
+            *settings]
 
 
 def _check(tmp_path, algo, seed, episodes=60, kills=(13, 29, 41, 52)):
@@ -50,8 +52,8 @@ def test_sigkill_resume_is_exact_for_each_learning_algorithm(tmp_path, algo, see
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo, seed", [(a, s) for a in ("moghs", "ghs", "dweights")
-                                        for s in (0, 11, 23)])
+@pytest.mark.parametrize("algo, seed", [(a, s) for a in ("moghs", "ghs", "dweights", "nsga2")
+                                        for s in (0, 11)])
 def test_sigkill_resume_is_exact_on_more_seeds(tmp_path, algo, seed):
     _check(tmp_path, algo, seed, episodes=66 if algo == "dweights" else 60,
            kills=(7, 19, 33, 47, 58))

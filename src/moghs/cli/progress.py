@@ -7,7 +7,9 @@ import time
 
 
 class ProgressBar:
-    """tqdm bar for a search run: episode, epsilon, evaluations per minute, front size, HV."""
+    """tqdm bar for a search run: episode, what the algorithm reports of itself (its
+    ``progress()``: ε for GHS and MOGHS, the generation for NSGA-II), evaluations per
+    minute, front size, HV."""
 
     def __init__(self, total: int, initial: int, quiet: bool, desc: str | None = None):
         from tqdm import tqdm
@@ -25,9 +27,8 @@ class ProgressBar:
             self.last_hv_at = p.episode
         minutes = (time.perf_counter() - self.started) / 60.0
         rate = (p.episode - self.first) / minutes if minutes > 0 else 0.0
-        eps = p.algorithm.get("eps")
-        post = {"eps": f"{eps:.3f}" if eps is not None else "-", "evals/min": f"{rate:.1f}",
-                "front": len(p.archive), "HV": f"{self.hv:.3f}"}
+        post = {k: (f"{v:.3f}" if isinstance(v, float) else v) for k, v in p.algorithm.items()}
+        post.update({"evals/min": f"{rate:.1f}", "front": len(p.archive), "HV": f"{self.hv:.3f}"})
         self.bar.set_postfix(post, refresh=False)
         self.bar.update(p.episode - self.bar.n)
 
