@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -36,10 +37,12 @@ def with_path(*paths) -> dict:
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory) -> Path:
     target = tmp_path_factory.mktemp("site")
+    source = tmp_path_factory.mktemp("src") / "example_plugin"
+    shutil.copytree(EXAMPLE, source)  # a build writes build/ and egg-info next to the sources
     proc = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
                            "--no-build-isolation", "--no-index", "--disable-pip-version-check",
-                           "--target", str(target), str(EXAMPLE)], capture_output=True, text=True,
-                          timeout=600, cwd=tmp_path_factory.mktemp("build"))
+                           "--target", str(target), str(source)], capture_output=True, text=True,
+                          timeout=600, cwd=source.parent)
     assert proc.returncode == 0, proc.stderr
     assert (target / "moghs_example" / "algorithm.py").is_file()
     return target
