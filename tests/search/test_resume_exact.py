@@ -4,8 +4,8 @@ The repro of the issue (moghs, design,height, mock, 60 episodes, seed 7, opt_ite
 num_samples=4): killed and resumed, the evaluations used to differ from episode 52-54
 on, because a resumed run knew only the design states on evaluated paths and met the
 others by other routes (other node orders, other float sums in the heuristic). The
-default suite runs the repro and one seed of each learning algorithm; ``-m slow`` runs
-more seeds.
+default suite runs the repro and ghs (nsga2's is in test_nsga2.py); ``-m slow`` runs two
+more seeds of each algorithm and dweights (11 sub-runs, 66 episodes) on seed 1 too.
 """
 
 from __future__ import annotations
@@ -46,14 +46,13 @@ def test_the_seed_7_repro_resumes_exactly(tmp_path):
     _check(tmp_path, "moghs", 7)
 
 
-@pytest.mark.parametrize("algo, seed", [("ghs", 3), ("dweights", 1)])
-def test_sigkill_resume_is_exact_for_each_learning_algorithm(tmp_path, algo, seed):
-    _check(tmp_path, algo, seed, episodes=66 if algo == "dweights" else 60)
+def test_sigkill_resume_is_exact_for_ghs(tmp_path):
+    _check(tmp_path, "ghs", 3)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("algo, seed", [(a, s) for a in ("moghs", "ghs", "dweights", "nsga2")
-                                        for s in (0, 11)])
+                                        for s in (0, 11)] + [("dweights", 1)])
 def test_sigkill_resume_is_exact_on_more_seeds(tmp_path, algo, seed):
     _check(tmp_path, algo, seed, episodes=66 if algo == "dweights" else 60,
            kills=(7, 19, 33, 47, 58))
