@@ -96,8 +96,8 @@ class LearningAlgorithm(Algorithm):
         for _ in range(c.opt_iter):
             n = min(len(pool), c.batch_size)
             idx = self.rng.choice(len(pool), size=n, replace=False)
+            opt.zero_grad(set_to_none=True)  # before the forward pass: last step's grads freed
             loss = self.batch_loss([pool[i] for i in idx])
-            opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
             losses.append(float(loss.detach()))
