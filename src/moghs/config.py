@@ -8,10 +8,11 @@ field when wrong.
 
 from __future__ import annotations
 
-from moghs.errors import MoghsError
 import dataclasses
 import typing
 from typing import Any, Mapping
+
+from moghs.errors import MoghsError
 
 
 class ConfigError(MoghsError, ValueError):

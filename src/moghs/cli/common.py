@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from moghs.errors import MoghsError
 import argparse
 import json
 import sys
 import warnings
+
+from moghs.errors import MoghsError
 
 EXIT_USAGE = 2
 

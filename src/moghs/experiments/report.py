@@ -14,7 +14,6 @@ difference is flagged).
 
 from __future__ import annotations
 
-from moghs.errors import MoghsError
 import dataclasses
 import html
 import json
@@ -25,6 +24,7 @@ from typing import Callable
 
 import numpy as np
 
+from moghs.errors import MoghsError
 from . import metrics as M
 from .plots import Plot, plot_comparison
 from .results import LABELS, METRIC_NAMES, RUN_RULE, SHORT_LABELS, MetricsResult, compute_metrics

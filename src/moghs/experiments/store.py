@@ -16,7 +16,6 @@ or in a received archive can be inspected without writing a byte.
 
 from __future__ import annotations
 
-from moghs.errors import MoghsError
 import contextlib
 import csv
 import json
@@ -27,6 +26,7 @@ import zlib
 from pathlib import Path
 from typing import Iterable
 
+from moghs.errors import MoghsError
 from moghs import __version__
 from moghs.search.evaluator import EvalOutcome
 from moghs.search.pareto import ParetoArchive

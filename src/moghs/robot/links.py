@@ -9,9 +9,9 @@ expansion; it fixes the DOF order used by every controller input.
 
 from __future__ import annotations
 
-from moghs.errors import MoghsError
 import dataclasses
 
+from moghs.errors import MoghsError
 from moghs.grammar.types import (EdgeAttrs, Graph, JointControlMode, JointType, LinkShape, Quat,
                                  Vec3)
 

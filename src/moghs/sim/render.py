@@ -21,7 +21,6 @@ of mujoco 4.0's Python bindings shape this module:
 
 from __future__ import annotations
 
-from moghs.errors import MoghsError
 import copy
 import ctypes.util
 import importlib
@@ -37,6 +36,7 @@ from typing import Iterable, Iterator
 import mujoco
 import numpy as np
 
+from moghs.errors import MoghsError
 from .world import STATE_SPEC, World
 
 DEBIAN_PACKAGES = "libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6"

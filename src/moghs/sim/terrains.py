@@ -18,12 +18,13 @@ The world is y-up (§1): the caller sets gravity (0, -9.81, 0) and dt = 1/240.
 
 from __future__ import annotations
 
-from moghs.errors import MoghsError
 from dataclasses import dataclass, field
 from typing import Callable
 
 import mujoco
 import numpy as np
+
+from moghs.errors import MoghsError
 
 Vec3 = tuple[float, float, float]
 

@@ -14,13 +14,13 @@ dataclass, and decorate it with :func:`register_task`::
 
 from __future__ import annotations
 
-from moghs.errors import MoghsError
 import dataclasses
 import time
 from typing import Callable, ClassVar
 
 import numpy as np
 
+from moghs.errors import MoghsError
 from moghs.config import with_overrides
 from moghs.control.config import PlannerConfig
 from moghs.control.mppi import Episode, RewardFn, plan_episode, replay_episode

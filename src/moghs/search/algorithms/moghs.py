@@ -54,7 +54,7 @@ class MOGHS(LearningAlgorithm):
         return score
 
     def _hooks(self) -> RolloutHooks:
-        dag, c = self.dag, self.config
+        dag = self.dag
 
         def child_filter(key, kids):
             return {a: kg for a, kg in kids.items() if not dag.is_invalid(kg[0])}
