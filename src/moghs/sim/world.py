@@ -22,6 +22,12 @@ from .terrains import Terrain, add_terrain_to_spec, fill_heightfields, make_terr
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
+# Which physics a reward was measured in. Any change to the world that can change a
+# reward (contacts, motors, solver, terrain) bumps it, so that results made before
+# the change are never silently mixed with results made after it.
+#   1: the world up to moghs 0.x of December 2026 (runs that record no version).
+WORLD_VERSION = 1
+
 
 def state_offsets(model: mujoco.MjModel, spec: int = STATE_SPEC) -> dict[str, int]:
     """Offsets of qpos and qvel inside a state vector of the given spec."""
