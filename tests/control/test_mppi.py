@@ -19,8 +19,9 @@ import types
 import mujoco
 import numpy as np
 import pytest
+from mujoco import rollout as mj_rollout
 
-import moghs.control.mppi as mppi_mod
+import moghs.control.planner as planner_mod
 from moghs.control import MPPI, PlannerConfig, planner_preset, plan_episode, replay_episode
 from moghs.control.mppi import MainSimulation, default_threads
 from moghs.grammar import load_grammar
@@ -114,10 +115,9 @@ def test_paper_step_count_with_stubbed_rollouts(biped, monkeypatch, task_name, e
     """The paper preset end to end (129 updates, 128 control steps) with stubbed planner
     rollouts; the main simulation is real. Counts the steps the planner asks for."""
     _StubRollout.calls = []
-    # only the planner's runner is stubbed: the main simulation keeps the real rollout()
-    real = mppi_mod.mj_rollout
-    monkeypatch.setattr(mppi_mod, "mj_rollout", types.SimpleNamespace(Rollout=_StubRollout,
-                                                                       rollout=real.rollout))
+    # only the planner's runner is stubbed: the main simulation (moghs.control.simulation)
+    # keeps the real rollout()
+    monkeypatch.setattr(planner_mod, "mj_rollout", types.SimpleNamespace(Rollout=_StubRollout))
     world, fn = task_world(task_name, biped)
     cfg = planner_preset("paper")
     ep = plan_episode(world, fn, cfg, 16, seed=0, threads=1)
@@ -208,7 +208,7 @@ def test_mppi_update_weights_are_softmax_of_returns(biped):
     reward = make_reward(fn)
     cfg = PlannerConfig(first_samples=6, samples=6, horizon=4, interval=4, episode_len=1, kappa=0.5)
     main = MainSimulation(world, reward, cfg.interval)
-    with mppi_mod.mj_rollout.Rollout(nthread=1) as runner:
+    with mj_rollout.Rollout(nthread=1) as runner:
         planner = MPPI(world, reward, cfg, 4, seed=11, runner=runner, threads=1)
         rng = np.random.default_rng([11, 0])
         x = planner.sampler.sample(planner.plan, planner.history, 6, rng)
@@ -222,7 +222,7 @@ def test_mppi_update_weights_are_softmax_of_returns(biped):
 
 def test_advance_shifts_plan_and_history(biped):
     world, fn = task_world("flat", biped)
-    with mppi_mod.mj_rollout.Rollout(nthread=1) as runner:
+    with mj_rollout.Rollout(nthread=1) as runner:
         planner = MPPI(world, fn, TINY, 4, seed=0, runner=runner, threads=1)
     plan = np.arange(biped.dof * 4, dtype=float).reshape(biped.dof, 4) + 1
     planner.plan = plan.copy()

@@ -52,3 +52,96 @@ def test_threads_above_the_cores_are_lowered_with_a_warning(monkeypatch):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert PlannerConfig(threads=0).threads == 0  # all cores, resolved where it runs
+
+
+# --------------------------------------------------------------------------- planner options
+
+
+def test_the_presets_are_the_original_planners():
+    paper = PRESETS["paper"]
+    assert paper == PlannerConfig(first_samples=512, samples=64, horizon=None, interval=16,
+                                  episode_len=128, kappa=1.0, gamma=0.99, history_std=0.05,
+                                  warm_start_std=0.25, threads=0, sampler="mppi", elites=None,
+                                  knots=0, interpolation=None, replan=1)
+    assert PRESETS["quick"] == dataclasses.replace(paper, first_samples=16, samples=16,
+                                                   horizon=4, episode_len=16)
+    assert set(PRESETS) == {"paper", "quick"}
+
+
+def test_options_from_strings():
+    cfg = planner_preset("quick", {"sampler": "cem", "elites": "4", "knots": "3",
+                                   "interpolation": "cubic", "replan": "2"})
+    assert (cfg.sampler, cfg.elites, cfg.knots, cfg.interpolation, cfg.replan) == \
+        ("cem", 4, 3, "cubic", 2)
+    cfg = planner_preset("paper", {"sampler": "ps", "elites": "none", "interpolation": "None",
+                                   "replan": "16"})
+    assert (cfg.sampler, cfg.elites, cfg.interpolation, cfg.replan) == ("ps", None, None, 16)
+
+
+@pytest.mark.parametrize("overrides, fields", [
+    ({"sampler": "MPPI"}, ["sampler"]), ({"sampler": ""}, ["sampler"]),
+    ({"sampler": "cem"}, ["elites", "sampler"]),  # cem needs its elite count
+    ({"sampler": "cem", "elites": "0"}, ["elites"]), ({"sampler": "cem", "elites": "-2"}, ["elites"]),
+    ({"sampler": "cem", "elites": "1.5"}, ["elites"]),
+    ({"sampler": "cem", "elites": "17"}, ["elites", "samples", "first_samples"]),
+    ({"sampler": "cem", "elites": "17", "samples": "32"}, ["elites", "first_samples"]),
+    ({"knots": "1", "interpolation": "linear"}, ["knots"]),
+    ({"knots": "-1"}, ["knots"]), ({"knots": "two"}, ["knots"]),
+    ({"knots": "3"}, ["interpolation", "knots"]),  # knots need an interpolation
+    ({"knots": "3", "interpolation": "quadratic"}, ["interpolation"]),
+    ({"knots": "5", "interpolation": "zero"}, ["knots", "horizon"]),  # quick's horizon is 4
+    ({"replan": "0"}, ["replan"]), ({"replan": "-1"}, ["replan"]),
+    ({"replan": "5"}, ["replan", "horizon"]),
+])
+def test_bad_option_values_are_errors_naming_the_fields(overrides, fields):
+    with pytest.raises(ConfigError) as err:
+        planner_preset("quick", overrides)
+    for field in fields:
+        assert f"field '{field}'" in str(err.value), (field, str(err.value))
+
+
+@pytest.mark.parametrize("overrides, fields", [
+    ({"elites": "4"}, ["elites", "sampler"]),
+    ({"sampler": "ps", "elites": "4"}, ["elites", "sampler"]),
+    ({"interpolation": "linear"}, ["interpolation", "knots"]),
+    ({"sampler": "ps", "kappa": "2"}, ["kappa", "sampler"]),
+    ({"sampler": "cem", "elites": "2", "kappa": "0.5"}, ["kappa", "sampler"]),
+    ({"knots": "3", "interpolation": "zero", "history_std": "0.1"}, ["history_std", "knots"]),
+    ({"knots": "3", "interpolation": "zero", "history_std": "0"}, ["history_std", "knots"]),
+])
+def test_options_that_would_be_ignored_are_errors_naming_both_fields(overrides, fields):
+    with pytest.raises(ConfigError) as err:
+        planner_preset("quick", overrides)
+    for field in fields:
+        assert f"field '{field}'" in str(err.value), (field, str(err.value))
+
+
+@pytest.mark.parametrize("field, value", [
+    ("sampler", 3), ("sampler", None), ("interpolation", 1), ("knots", 2.0), ("knots", True),
+    ("replan", 1.0), ("replan", True), ("elites", 1.5),
+])
+def test_wrong_option_types_in_python_are_errors_naming_the_field(field, value):
+    extra = {"sampler": "cem"} if field == "elites" else {}
+    if field == "interpolation":
+        extra = {"knots": 2}
+    with pytest.raises(ConfigError, match=f"field '{field}'"):
+        PlannerConfig(**extra, **{field: value})
+
+
+def test_the_options_each_planner_uses_are_accepted():
+    for cfg in (PlannerConfig(sampler="ps"), PlannerConfig(sampler="cem", elites=64),
+                PlannerConfig(sampler="mppi", kappa=3.0, knots=16, interpolation="zero",
+                              warm_start_std=0.1, replan=16, horizon=16),
+                PlannerConfig(knots=2, interpolation="linear", history_std=0.05)):
+        assert dataclasses.replace(cfg) == cfg
+
+
+def test_horizon_checks_wait_for_the_task_horizon():
+    cfg = PlannerConfig(replan=20, knots=20, interpolation="cubic")  # the task's horizon: unknown
+    cfg.check_horizon(32)
+    with pytest.raises(ConfigError, match="field 'replan'.*16 control steps"):
+        cfg.check_horizon(16)
+    with pytest.raises(ConfigError, match="field 'knots'"):
+        dataclasses.replace(cfg, replan=1).check_horizon(16)
+    with pytest.raises(ConfigError, match="field 'horizon'"):
+        PlannerConfig().check_horizon(1)

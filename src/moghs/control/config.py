@@ -8,13 +8,41 @@ import numbers
 
 from moghs.config import ConfigError, check_parallelism, with_overrides
 
+SAMPLERS = ("mppi", "ps", "cem")
+INTERPOLATIONS = ("zero", "linear", "cubic")
+
 
 @dataclasses.dataclass(frozen=True)
 class PlannerConfig:
-    """MPPI as RoboGrammar's ``simulate()`` runs it (spec evaluation.md §6.1).
+    """The sampling planner; the defaults are MPPI as RoboGrammar's ``simulate()`` runs it
+    (spec evaluation.md §6.1), and the ``paper`` preset is exactly those defaults.
 
     ``horizon`` None means "the task's own horizon" (16, or 32 for the wall
     tasks). ``threads`` 0 means all cores.
+
+    Planner options (issue 12), each one either in use or at its default:
+
+    - ``sampler``: how one update turns the sampled returns into the new plan.
+      ``"mppi"``: the softmax-weighted mean, weights exp(kappa·(R − max R)) (the original).
+      ``"ps"``: predictive sampling (mujoco_mpc): the best sample, where sample 0 is
+      the unperturbed current plan, so an update never picks a plan predicted worse
+      than keeping it. ``"cem"``: the mean of the ``elites`` best samples.
+    - ``elites``: for ``"cem"`` only, and then required (1 ≤ elites ≤ both sample
+      counts); None otherwise, as there is no sensible default elite count for
+      64 and 512 samples alike.
+    - ``knots``: 0 parameterises the plan by one input per control step with
+      RoboGrammar's history-replay sampler (the original). N ≥ 2 (≤ horizon) puts N
+      knots evenly over the horizon's control steps, sampled as the nominal knots plus
+      Gaussian noise of std ``warm_start_std``; then ``history_std`` has no use and must
+      stay at its default.
+    - ``interpolation``: for ``knots`` ≥ 2 only, and then required: ``"zero"``
+      (zero-order hold), ``"linear"`` or ``"cubic"`` (see ``moghs.control.interpolation``).
+    - ``replan``: control steps run from one plan before the next update (1 = every
+      step, the original); at most the horizon, as a plan has no inputs beyond it.
+
+    ``kappa`` is the MPPI temperature and must stay at its default with the other samplers.
+    Options that need the horizon (``knots``, ``replan``) are checked against it here
+    when it is set, and by :meth:`check_horizon` when the task supplies it.
     """
     first_samples: int = 512
     samples: int = 64
@@ -26,6 +54,11 @@ class PlannerConfig:
     history_std: float = 0.05
     warm_start_std: float = 0.25
     threads: int = 0
+    sampler: str = "mppi"
+    elites: int | None = None
+    knots: int = 0
+    interpolation: str | None = None
+    replan: int = 1
 
     def __post_init__(self):
         # Every field is checked: a NaN kappa or a negative std was accepted before and
@@ -49,6 +82,101 @@ class PlannerConfig:
                               f"got {self.threads!r}")
         # above the cores: lowered with a ParallelismWarning (see check_parallelism)
         object.__setattr__(self, "threads", check_parallelism("field 'threads'", self.threads))
+        self._check_options()
+
+    def _check_options(self) -> None:
+        # A setting that is accepted but has no effect reads as "tried, made no difference":
+        # every option is either used by the chosen planner or left at its default.
+        _choice("sampler", self.sampler, SAMPLERS)
+        if self.sampler != "mppi" and self.kappa != _DEFAULT_KAPPA:
+            raise ConfigError(f"field 'kappa' is the MPPI temperature and is not used when "
+                              f"field 'sampler' is '{self.sampler}'; leave it at "
+                              f"{_DEFAULT_KAPPA} or use sampler 'mppi'")
+        if self.sampler == "cem":
+            if self.elites is None:
+                raise ConfigError("field 'elites' must be set when field 'sampler' is 'cem' "
+                                  "(how many of the best samples are averaged)")
+            _whole("elites", self.elites, 1)
+            if self.elites > min(self.samples, self.first_samples):
+                raise ConfigError(f"field 'elites' ({self.elites}) must be at most field "
+                                  f"'samples' ({self.samples}) and field 'first_samples' "
+                                  f"({self.first_samples})")
+        elif self.elites is not None:
+            raise ConfigError(f"field 'elites' is only used when field 'sampler' is 'cem', "
+                              f"not '{self.sampler}'; leave it unset (None)")
+        _whole("knots", self.knots, 0)
+        if self.knots == 0:
+            if self.interpolation is not None:
+                raise ConfigError("field 'interpolation' is only used when field 'knots' is 2 "
+                                  "or more (knots 0 is one input per control step); leave it "
+                                  "unset (None)")
+        else:
+            if self.knots < 2:
+                raise ConfigError(f"field 'knots' must be 0 (one input per control step) or "
+                                  f"at least 2, got {self.knots}")
+            if self.interpolation is None:
+                raise ConfigError(f"field 'interpolation' must be set when field 'knots' is "
+                                  f"{self.knots}: one of {', '.join(INTERPOLATIONS)}")
+            _choice("interpolation", self.interpolation, INTERPOLATIONS)
+            if self.history_std != _DEFAULT_HISTORY_STD:
+                raise ConfigError(f"field 'history_std' is only used by the history-replay "
+                                  f"samples of field 'knots' 0, not with knots {self.knots} "
+                                  f"(those sample with field 'warm_start_std'); leave it at "
+                                  f"{_DEFAULT_HISTORY_STD}")
+        _whole("replan", self.replan, 1)
+        if self.horizon is not None:
+            self.check_horizon(self.horizon)
+
+    def check_horizon(self, horizon: int) -> None:
+        """The options that must fit the horizon, for the horizon an episode will use
+        (``horizon`` None defers these checks to the task, which knows its horizon)."""
+        _whole("horizon", horizon, 2)
+        if self.replan > horizon:
+            raise ConfigError(f"field 'replan' ({self.replan}) must be at most the horizon "
+                              f"({horizon} control steps; field 'horizon', or the task's when "
+                              f"it is None): a plan has no inputs beyond it")
+        if self.knots > horizon:
+            raise ConfigError(f"field 'knots' ({self.knots}) must be at most the horizon "
+                              f"({horizon} control steps; field 'horizon', or the task's when "
+                              f"it is None): with more knots than control steps, some knots "
+                              f"would change no input")
+
+
+def update_steps(config: PlannerConfig) -> range:
+    """The control steps j before which the episode loop updates the plan with
+    ``config.samples`` samples (after the first update, with ``first_samples``)."""
+    return range(0, config.episode_len, config.replan)
+
+
+def updates_per_episode(config: PlannerConfig) -> int:
+    """Updates in one full episode: the first, then one every ``replan`` control steps."""
+    return 1 + math.ceil(config.episode_len / config.replan)
+
+
+def physics_steps_per_evaluation(config: PlannerConfig, horizon: int | None = None) -> int:
+    """Physics steps of one full planned episode (``Episode.physics_steps``) for a
+    reward without sensors, with ``horizon`` (default: ``config.horizon``):
+
+        first_samples·H·interval + ⌈episode_len / replan⌉·samples·H·interval
+        + episode_len·interval
+
+    A reward that needs sensors adds one step per planner rollout (first_samples +
+    ⌈episode_len / replan⌉·samples), not counted here. An episode cut short by a
+    blow-up counts fewer, and a robot without joints only the last term (nothing to plan).
+    """
+    horizon = config.horizon if horizon is None else horizon
+    if horizon is None:
+        raise ConfigError("the horizon is needed to count physics steps: field 'horizon' is "
+                          "None (the task's own) and none was given")
+    config.check_horizon(horizon)
+    rollout = horizon * config.interval
+    later = updates_per_episode(config) - 1
+    return (config.first_samples * rollout + later * config.samples * rollout
+            + config.episode_len * config.interval)
+
+
+_DEFAULT_KAPPA = PlannerConfig.kappa
+_DEFAULT_HISTORY_STD = PlannerConfig.history_std
 
 
 def _whole(name: str, value, least: int) -> None:
@@ -64,6 +192,11 @@ def _finite(name: str, value) -> float:
     if not math.isfinite(value):
         raise ConfigError(f"field '{name}' must be a finite number, got {value}")
     return float(value)
+
+
+def _choice(name: str, value, choices: tuple[str, ...]) -> None:
+    if not isinstance(value, str) or value not in choices:
+        raise ConfigError(f"field '{name}' must be one of {', '.join(choices)}, got {value!r}")
 
 
 PRESETS: dict[str, PlannerConfig] = {

@@ -1,7 +1,7 @@
 """The physics states of a replayed episode, for pictures and analysis.
 
 The states come from the very simulation that scores an episode
-(:class:`~moghs.control.mppi.MainSimulation`, one ``mujoco.rollout`` call
+(:class:`~moghs.control.simulation.MainSimulation`, one ``mujoco.rollout`` call
 per control step), so a replay shows exactly the motion whose reward was
 reported, not a re-simulation that could drift from it.
 """
@@ -12,7 +12,7 @@ import numpy as np
 
 from moghs.sim.world import World
 
-from .mppi import MainSimulation
+from .simulation import MainSimulation
 
 
 class _NoReward:
