@@ -145,3 +145,22 @@ def test_horizon_checks_wait_for_the_task_horizon():
         dataclasses.replace(cfg, replan=1).check_horizon(16)
     with pytest.raises(ConfigError, match="field 'horizon'"):
         PlannerConfig().check_horizon(1)
+
+
+def test_horizon_scale_scales_each_tasks_own_horizon():
+    cfg = PlannerConfig(horizon_scale=0.5)
+    assert cfg.horizon_for(16) == 8 and cfg.horizon_for(32) == 16
+    assert PlannerConfig().horizon_for(32) == 32
+    assert PlannerConfig(horizon=6).horizon_for(32) == 6
+    assert PlannerConfig(horizon_scale=0.01).horizon_for(16) == 2  # never below two steps
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, 5.0, float("nan"), "x"])
+def test_horizon_scale_must_be_a_sensible_factor(bad):
+    with pytest.raises(ConfigError, match="horizon_scale"):
+        PlannerConfig(horizon_scale=bad)
+
+
+def test_horizon_scale_with_a_fixed_horizon_is_refused():
+    with pytest.raises(ConfigError, match="horizon_scale.*horizon"):
+        PlannerConfig(horizon=8, horizon_scale=0.5)

@@ -446,3 +446,14 @@ def test_frozen_rollout_after_warning_is_not_scored_as_motion(grammar):
     ep = replay_episode(world, fn, np.full((2, robot.dof), np.nan), 16)
     if ep.valid:
         assert np.ptp(ep.rewards) == 0.0  # frozen: the same state 32 times
+
+
+@pytest.mark.parametrize("task, own", [("flat", 16), ("wall", 32)])
+def test_horizon_scale_plans_with_a_fraction_of_each_tasks_horizon(task, own):
+    """horizon_scale 0.5 plans 8 control steps ahead on flat and 16 in the wall corridor."""
+    from moghs.control.config import physics_steps_per_evaluation
+    robot = build_normalized_robot(load_grammar().derive(QUADRUPED))
+    cfg = planner_preset("paper", {"first_samples": 2, "samples": 2, "episode_len": 2,
+                                   "horizon_scale": 0.5})
+    res = get_task(task).evaluate(robot, presimulate(robot), 0, cfg, threads=1)
+    assert res.physics_steps == physics_steps_per_evaluation(cfg, own // 2)

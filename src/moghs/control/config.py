@@ -18,7 +18,9 @@ class PlannerConfig:
     (spec evaluation.md §6.1), and the ``paper`` preset is exactly those defaults.
 
     ``horizon`` None means "the task's own horizon" (16, or 32 for the wall
-    tasks). ``threads`` 0 means all cores.
+    tasks), times ``horizon_scale``: a scale keeps the wall tasks' longer look-ahead
+    where one fixed horizon would give every task the same. ``threads`` 0 means all
+    cores.
 
     Planner options (issue 12), each one either in use or at its default:
 
@@ -59,6 +61,7 @@ class PlannerConfig:
     knots: int = 0
     interpolation: str | None = None
     replan: int = 1
+    horizon_scale: float = 1.0
 
     def __post_init__(self):
         # Every field is checked: a NaN kappa or a negative std was accepted before and
@@ -67,6 +70,13 @@ class PlannerConfig:
             _whole(name, getattr(self, name), 1)
         if self.horizon is not None:
             _whole("horizon", self.horizon, 2)
+        scale = _finite("horizon_scale", self.horizon_scale)
+        if not 0 < scale <= 4:
+            raise ConfigError(f"field 'horizon_scale' must be in (0, 4], got {self.horizon_scale}")
+        if self.horizon is not None and scale != 1.0:
+            raise ConfigError(f"field 'horizon_scale' ({self.horizon_scale}) scales the task's own "
+                              f"horizon and is not used when field 'horizon' is set "
+                              f"({self.horizon}); set one of them")
         kappa = _finite("kappa", self.kappa)
         if kappa <= 0:
             raise ConfigError(f"field 'kappa' must be positive, got {self.kappa}")
@@ -126,6 +136,12 @@ class PlannerConfig:
         _whole("replan", self.replan, 1)
         if self.horizon is not None:
             self.check_horizon(self.horizon)
+
+    def horizon_for(self, task_horizon: int) -> int:
+        """The horizon an episode of a task with its own ``task_horizon`` plans with."""
+        if self.horizon is not None:
+            return self.horizon
+        return max(2, round(task_horizon * self.horizon_scale))
 
     def check_horizon(self, horizon: int) -> None:
         """The options that must fit the horizon, for the horizon an episode will use

@@ -108,7 +108,7 @@ class MPCTask(Task):
         if inputs is not None:
             ep: Episode = replay_episode(world, fn, inputs, planner.interval)
         else:
-            horizon = planner.horizon or self.config.horizon
+            horizon = planner.horizon_for(self.config.horizon)
             ep = plan_episode(world, fn, planner, horizon, seed, threads, progress)
         return self._finish(ep.result if ep.valid else None, ep.valid, ep.reason, start,
                             ep.physics_steps, ep.inputs)
