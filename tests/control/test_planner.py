@@ -19,6 +19,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import types
@@ -39,7 +40,7 @@ from moghs.control.planner import Planner, SamplingPlanner, run_episode
 from moghs.control.simulation import MainSimulation
 from moghs.grammar import load_grammar
 from moghs.robot import build_normalized_robot, presimulate
-from moghs.sim.world import STATE_SPEC
+from moghs.sim.world import STATE_SPEC, build_world
 from moghs.tasks import get_task
 
 FIXTURE = Path(__file__).parent / "fixtures" / "default_planner_v1.json"
@@ -163,7 +164,13 @@ def test_default_options_reproduce_the_recorded_episodes(flat_design, case):
     assert cfg == PlannerConfig(**RECORDED["config"])
     assert (cfg.sampler, cfg.elites, cfg.knots, cfg.interpolation, cfg.replan) == \
         ("mppi", None, 0, None, 1)
-    world, fn = task_world(case["task"], *flat_design)
+    # The planner is pinned, not the physics: rebuild the world the episodes were recorded in.
+    assert RECORDED["world_version"] == 1
+    task = get_task(case["task"])
+    motors = dataclasses.replace(task.motors(), stiffness=30.0)  # world version 1's motors
+    world = build_world(flat_design[0], task.config.terrain, motors,
+                        link_sensors=task.needs_sensors(), presim=flat_design[1])
+    fn = task.reward_fn(world)
     assert fn.needs_sensors == case["needs_sensors"]
     ep = plan_episode(world, fn, cfg, cfg.horizon, seed=case["seed"], threads=RECORDED["threads"])
     assert ep.valid == case["valid"]
@@ -312,7 +319,9 @@ def test_between_updates_the_plan_runs_as_planned(flat_design, monkeypatch, opti
     for plan, j in zip(plans[1:], [0, 3, 6]):
         ran = ep.inputs[j:j + 3]
         np.testing.assert_allclose(ran, plan[:, :len(ran)].T, rtol=0, atol=1e-13)
-    assert not np.allclose(ep.inputs[3], plans[1][:, 3])  # the update at 3 did change the plan
+    # the later updates do replan (ps may keep a plan at one update, not at every one)
+    assert (not np.allclose(ep.inputs[3], plans[1][:, 3])
+            or not np.allclose(ep.inputs[6], plans[2][:, 3]))
 
 
 # --------------------------------------------------------------------------- the interface

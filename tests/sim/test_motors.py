@@ -34,7 +34,7 @@ import pytest
 from moghs.grammar import load_grammar
 from moghs.grammar.types import Edge, EdgeAttrs, Graph, JointType, LinkShape, Node, NodeAttrs
 from moghs.robot import build_normalized_robot, build_robot, presimulate
-from moghs.sim.motors import MotorConfig
+from moghs.sim.motors import MotorConfig, bullet_matched_stiffness
 from moghs.sim.world import build_world
 from moghs.tasks import get_task
 
@@ -100,8 +100,9 @@ def run_joint(world, target: float, steps: int):
 
 @pytest.mark.parametrize("base", ["heavy", "floating"])
 @pytest.mark.parametrize("target", [0.02, 0.3])  # below and above the torque cap at the start
-@pytest.mark.parametrize("motors", [MotorConfig(), MotorConfig(stiffness=1.0, integrator="euler")],
-                         ids=["c30-implicitfast", "c1-euler"])
+@pytest.mark.parametrize("motors", [MotorConfig(), MotorConfig(stiffness=30.0),
+                                    MotorConfig(stiffness=1.0, integrator="euler")],
+                         ids=["matched-implicitfast", "c30-implicitfast", "c1-euler"])
 def test_step_response_tracking_rate(base, target, motors):
     _, world = unloaded_world(base, motors)
     steps = 240  # 1 s ≈ 5 time constants
@@ -118,9 +119,13 @@ def test_step_response_tracking_rate(base, target, motors):
     assert np.all(err[window] > 0) and np.all(np.diff(err[window]) < 0)
 
 
-def test_c1_euler_matches_bullets_discrete_law():
-    """§10.2: c = 1 with Euler reproduces Bullet's unloaded update q̇⁺ = 0.5q̇ + 2.4(q* − q)."""
-    _, world = unloaded_world("heavy", MotorConfig(stiffness=1.0, integrator="euler"))
+@pytest.mark.parametrize("motors", [MotorConfig(), MotorConfig(integrator="euler"),
+                                    MotorConfig(stiffness=1.0, integrator="euler")],
+                         ids=["default", "matched-euler", "c1-euler"])
+def test_matched_motor_takes_bullets_discrete_step(motors):
+    """Bullet's unloaded update q̇⁺ = 0.5q̇ + 2.4(q* − q), step by step: the default
+    (c = 1/(1 − kd) = 2, damping implicit) and §10.2's c = 1 with Euler both take it."""
+    _, world = unloaded_world("heavy", motors)
     target = 0.02  # unsaturated throughout
     q, qd, force = run_joint(world, target, 60)
     assert np.abs(force).max() < 1.0
@@ -178,7 +183,7 @@ def standing_sag(rules, motors: MotorConfig, seconds: float = 3.0):
 
 
 def test_standing_quadruped_sag_at_c30():
-    sags, touching, world, data = standing_sag(QUADRUPED, MotorConfig())
+    sags, touching, world, data = standing_sag(QUADRUPED, MotorConfig(stiffness=30.0))
     robot = world.robot
     # it really stands: four limb tips on the floor, the body in the air
     feet = {i for i in touching if robot.links[i].radius < 0.03}
@@ -188,6 +193,18 @@ def test_standing_quadruped_sag_at_c30():
     assert abs(sags[-1] - sags[-2]) < 1e-3, sags
     assert max(sags[1:]) < SAG_LIMIT, f"sag {max(sags[1:]):.4f} rad at c = 30 (limit {SAG_LIMIT})"
     assert sags[-1] > 1e-4  # the PD servo does sag a little (Bullet's would not)
+
+
+def test_the_matched_motor_stands_but_sags_more_than_c30():
+    """The price of Bullet's transient (c = 2): a standing robot still stands on its four
+    feet, lower and with several times the joint sag of c = 30 (measured 0.11 rad against
+    0.014 after 3 s; Bullet's constraint would have none)."""
+    sags, touching, world, data = standing_sag(QUADRUPED, MotorConfig())
+    stiff, _, _, stiff_data = standing_sag(QUADRUPED, MotorConfig(stiffness=30.0))
+    feet = {i for i in touching if world.robot.links[i].radius < 0.03}
+    assert len(feet) == 4 and feet == touching, touching
+    assert 0.1 < data.qpos[world.root_qpos_adr + 1] < stiff_data.qpos[world.root_qpos_adr + 1]
+    assert 4 * stiff[-1] < sags[-1] < 0.2, (sags, stiff)
 
 
 def test_sag_shrinks_as_one_over_c():
@@ -203,7 +220,7 @@ def test_sag_shrinks_as_one_over_c():
     "Option A's static error is τ_load·dt²/(c·M_eff·kp) and its light limb joints have "
     "M_eff ≈ 4e-4 kg·m²; §10.2's 0.012 rad was measured on a different prototype robot"))
 def test_readme_flat_design_sag_at_c30():
-    sags, _, _, _ = standing_sag(FLAT_DESIGN, MotorConfig())
+    sags, _, _, _ = standing_sag(FLAT_DESIGN, MotorConfig(stiffness=30.0))
     assert sags[-1] < SAG_LIMIT, f"README Flat design sags {sags[-1]:.4f} rad at c = 30"
 
 
@@ -268,11 +285,12 @@ def test_lowpower_task_builds_the_low_power_world():
 # --------------------------------------------------------------------------- gains (§10.1)
 
 
-def test_gains_are_inertia_scaled_pd():
-    """kp_act = c·M_eff·kp/dt², kv = c·M_eff·kd/dt, unlimited ctrl, limited force."""
+@pytest.mark.parametrize("stiffness, c", [(30.0, 30.0), (None, 2.0)], ids=["c30", "matched"])
+def test_gains_are_inertia_scaled_pd(stiffness, c):
+    """kp_act = c·M_eff·kp/dt², kv = c·M_eff·kd/dt, unlimited ctrl, limited force; the
+    default c is 1/(1 − kd) = 2."""
     robot = build_normalized_robot(load_grammar().derive(QUADRUPED))
-    c = 30.0
-    world = build_world(robot, "flat", MotorConfig(stiffness=c))
+    world = build_world(robot, "flat", MotorConfig(stiffness=stiffness))
     m = world.model
     full = np.zeros((m.nv, m.nv))
     mujoco.mj_fullM(m, world.initial_data(), full)
@@ -296,5 +314,10 @@ def test_motor_config_validation():
         MotorConfig(integrator="verlet")
     with pytest.raises(ValueError, match="torque_scale"):
         MotorConfig(torque_scale=-1)
-    assert dataclasses.asdict(MotorConfig()) == {"stiffness": 30.0, "integrator": "implicitfast",
+    with pytest.raises(ValueError, match="rk4"):
+        bullet_matched_stiffness(0.5, "rk4")
+    with pytest.raises(ValueError, match="kd"):
+        bullet_matched_stiffness(1.0)
+    assert bullet_matched_stiffness(0.5) == 2.0 and bullet_matched_stiffness(0.5, "euler") == 1.0
+    assert dataclasses.asdict(MotorConfig()) == {"stiffness": None, "integrator": "implicitfast",
                                                  "torque_scale": 1.0}

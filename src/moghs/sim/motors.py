@@ -5,11 +5,25 @@ for ``kp*(q* - q)/dt + qdot + kd*(qdot* - qdot)`` with its impulse capped at
 ``torque*dt`` (spec evaluation.md §4.1). MuJoCo has no capped velocity-target
 constraint, so we use "option A" of §10.2: a PD actuator whose gains are
 scaled by the joint's effective inertia M_eff = 1/[M^-1]_ii (with the floating
-base's DOFs) and by a stiffness factor c. For every c the unloaded tracking
-rate is kp/(kd*dt) = 4.8/s, as in Bullet; the sag under static load shrinks
-as 1/c; ``implicitfast`` integrates the damping implicitly so c = 30 stays
-stable. The torque cap is MuJoCo's force range, which is all that the
-low-power task changes.
+base's DOFs) and by a stiffness factor c. The torque cap is MuJoCo's force
+range, which is all that the low-power task changes.
+
+Which c. ``implicitfast`` integrates the damping implicitly, so one unloaded
+step of a joint is
+
+    qdot+ = qdot / (1 + c*kd) + c / (1 + c*kd) * kp/dt * (q* - q)
+
+and with c = 1/(1 - kd) (2 for the grammar's kd = 0.5) that is *exactly*
+Bullet's step ``qdot+ = (1 - kd)*qdot + kp/dt*(q* - q)`` (§4.1, consequence 1),
+for position and velocity joints alike. That is the default (world version 2).
+Any c gives Bullet's steady tracking rate kp/(kd*dt) = 4.8/s, but a larger one
+responds faster than Bullet in the first steps (c = 30: qdot+ = 0.06*qdot +
+4.5*(q* - q)); what it buys is less sag under a static load, which shrinks as
+1/c (Bullet's constraint has none). Measured with the `paper` planner on the
+README Flat design, seeds 0-2 (the original scores 5.71 / 5.89 / 5.75):
+c = 30 scores 4.96 / 5.22 / 4.79, c = 2 about the original's. The planner's
+rewards follow the transient, not the static sag, so the transient is matched.
+``stiffness=30`` keeps the previous world's motors (spec §10.2's default).
 """
 
 from __future__ import annotations
@@ -36,18 +50,21 @@ INTEGRATORS = {
 class MotorConfig:
     """How joint motors are modelled.
 
-    ``stiffness`` is c of spec §10.2 (30 by default: 0.012 rad of sag for a
-    standing robot, where Bullet has none). ``stiffness=1`` with
-    ``integrator="euler"`` reproduces Bullet's unloaded single-joint response
-    exactly, but robots then sag under their own weight.
+    ``stiffness`` is c of spec §10.2. None (the default) picks c = 1/(1 - kd)
+    per joint, which with ``implicitfast`` reproduces Bullet's unloaded discrete
+    servo step exactly (see the module docstring); a number fixes c for every
+    joint (30 was the default of world version 1: 0.012 rad of sag for a
+    standing quadruped). ``stiffness=1`` with ``integrator="euler"`` also
+    reproduces Bullet's unloaded step, explicitly.
     """
-    stiffness: float = 30.0
+    stiffness: float | None = None
     integrator: str = "implicitfast"
     torque_scale: float = 1.0  # multiplies every joint's torque cap (low power: 0.2)
 
     def __post_init__(self):
-        if not self.stiffness > 0:
-            raise ValueError(f"motor stiffness must be positive, got {self.stiffness}")
+        if self.stiffness is not None and not self.stiffness > 0:
+            raise ValueError(f"motor stiffness must be positive (or None: matched to Bullet's "
+                             f"servo), got {self.stiffness}")
         if self.integrator not in INTEGRATORS:
             raise ValueError(f"unknown integrator '{self.integrator}'; "
                              f"known: {', '.join(INTEGRATORS)}")
@@ -86,12 +103,28 @@ def effective_inertia(model: mujoco.MjModel, data: mujoco.MjData, dof_adr: np.nd
     return 1.0 / inv_diag[dof_adr]
 
 
+def bullet_matched_stiffness(kd: float, integrator: str = "implicitfast") -> float:
+    """c for which the PD takes Bullet's unloaded servo step exactly: 1/(1 - kd) when the
+    damping is integrated implicitly, 1 with explicit Euler."""
+    if integrator == "euler":
+        return 1.0
+    if integrator == "rk4":
+        raise ValueError("no motor stiffness reproduces Bullet's servo step with rk4; "
+                         "set MotorConfig(stiffness=...) or use implicitfast")
+    if not 0.0 <= kd < 1.0:
+        raise ValueError(f"joint kd {kd} has no Bullet-matched motor stiffness (needs 0 <= kd < 1; "
+                         "Bullet's servo keeps (1 - kd) of the joint velocity per step); "
+                         "set MotorConfig(stiffness=...) instead")
+    return 1.0 / (1.0 - kd)
+
+
 def set_motor_gains(model: mujoco.MjModel, robot: Robot, m_eff: np.ndarray, config: MotorConfig) -> None:
     dt = model.opt.timestep
-    c = config.stiffness
     for i, link_index in enumerate(robot.hinge_links):
         link = robot.links[link_index]
         kp, kd = link.joint_kp, link.joint_kd
+        c = (bullet_matched_stiffness(kd, config.integrator) if config.stiffness is None
+             else config.stiffness)
         if link.control_mode == JointControlMode.VELOCITY:
             # q* = q + qdot*·dt makes the servo a pure velocity servo:
             # tau = (M_eff/dt)·((kp + kd)·qdot* - kd·qdot), qdot* = 5·input

@@ -25,8 +25,10 @@ STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 # Which physics a reward was measured in. Any change to the world that can change a
 # reward (contacts, motors, solver, terrain) bumps it, so that results made before
 # the change are never silently mixed with results made after it.
-#   1: the world up to moghs 0.x of December 2026 (runs that record no version).
-WORLD_VERSION = 1
+#   1: joint motors with a fixed stiffness c = 30 (runs that record no version).
+#   2: c = 1/(1 - kd) per joint, which takes Bullet's unloaded servo step exactly
+#      (moghs.sim.motors); planner rewards of the README designs rose by about 15 %.
+WORLD_VERSION = 2
 
 
 def state_offsets(model: mujoco.MjModel, spec: int = STATE_SPEC) -> dict[str, int]:
