@@ -1,0 +1,311 @@
+"""Planner frontier: mean reward against physics steps per evaluation.
+
+Every configuration of a documented grid (``GRID`` below) plans the same
+workload, and each is one point of the frontier:
+
+* the four README designs (RoboGrammar's Ridged, Flat, Gap and FrozenLake
+  designs) x seeds 0, 1, 2 on ``flat``, ``frozen``, ``wall`` (its own horizon,
+  32), ``jump`` and ``spin``: 60 evaluations per configuration.
+
+A configuration's reward is the mean over its 60 evaluations, an invalid one
+(blow-up, above the task's bound) counting as the search's invalid score (-2);
+its cost is the mean number of physics steps per evaluation, which the planner
+counts exactly (no timing noise), and the mean seconds per evaluation, which
+depend on the machine and on what else runs. The non-dominated configurations
+(no other has at least the reward at no more steps, and one of them strictly
+better) are marked in the table and the figure.
+
+Writes to ``--out`` (default ``results/planner-frontier``):
+
+* ``evaluations.csv``: one row per evaluation, appended as each finishes; a
+  rerun skips what is already there, so the benchmark resumes where it stopped;
+* ``configs.json``: each configuration's planner fields (a rerun refuses to mix
+  evaluations of a changed configuration, or of another world version);
+* ``table.csv``, ``table.md``, ``frontier.png`` and ``frontier.svg``, rewritten
+  after every configuration.
+
+Evaluations run in ``--workers`` processes (default 2) with one planner thread
+each, since the small batches of cheap configurations do not scale over
+threads. Configurations run in grid order, so the reference (``paper``) comes
+first and ``--configs`` picks a subset.
+
+    python benchmarks/planner_frontier.py [--out DIR] [--workers 2] [--configs a,b]
+                                          [--list]
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import argparse  # noqa: E402
+import concurrent.futures as cf  # noqa: E402
+import csv  # noqa: E402
+import dataclasses  # noqa: E402
+import json  # noqa: E402
+import multiprocessing  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+try:
+    import moghs  # noqa: F401
+except ImportError:  # running from a checkout without PYTHONPATH=src
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+import numpy as np  # noqa: E402
+
+from moghs.control import PlannerConfig, planner_preset  # noqa: E402
+from moghs.sim.world import WORLD_VERSION  # noqa: E402
+
+# RoboGrammar's README designs (spec grammar.md §8), by the task they were found for.
+DESIGNS = {
+    "Ridged": [0, 7, 1, 13, 1, 2, 16, 12, 13, 6, 4, 19, 4, 17, 5, 3, 2, 16, 4, 5, 18, 9, 8, 9, 9, 8],
+    "Flat": [0, 12, 7, 1, 12, 3, 10, 1, 3, 1, 12, 12, 1, 3, 10, 2, 16, 8, 1, 3, 12, 4, 1, 3, 2,
+             12, 18, 9, 18, 8, 5, 5, 1, 12, 6, 3],
+    "Gap": [0, 1, 1, 7, 1, 6, 10, 3, 2, 4, 10, 10, 3, 16, 4, 16, 18, 2, 5, 16, 8, 4, 8, 8, 18, 4,
+            5, 15, 9, 8, 8],
+    "FrozenLake": [0, 1, 1, 1, 6, 7, 10, 11, 13, 2, 4, 3, 4, 16, 8, 14, 4, 8, 3, 15, 15, 5, 3, 9, 8],
+}
+TASKS = ("flat", "frozen", "wall", "jump", "spin")
+SEEDS = (0, 1, 2)
+INVALID_REWARD = -2.0  # SearchConfig.invalid_reward: what the search scores an invalid design
+
+# The grid. Each entry is a name and the fields that differ from the `paper` preset.
+# Axes: sampler (MPPI, predictive sampling, CEM), samples per update (first update and
+# later ones), replan interval (control steps between updates), control
+# parameterisation (a knot per control step, or splines with few knots), horizon
+# (as a fraction of each task's own: 0.5 gives 8 control steps, 16 on the wall).
+GRID: list[tuple[str, dict]] = [
+    ("paper", {}),
+    ("mppi-s16-r2", dict(first_samples=32, samples=16, replan=2)),
+    ("mppi-s8-r1", dict(first_samples=32, samples=8)),
+    ("mppi-s32-r4", dict(first_samples=32, samples=32, replan=4)),
+    ("ps-s16-r2", dict(sampler="ps", first_samples=32, samples=16, replan=2)),
+    ("cem-s16-e4-r2", dict(sampler="cem", elites=4, first_samples=32, samples=16, replan=2)),
+    ("ps-k4-cubic-s16-r2", dict(sampler="ps", knots=4, interpolation="cubic", first_samples=32,
+                                samples=16, replan=2)),
+    ("mppi-s16-r4", dict(first_samples=32, samples=16, replan=4)),
+    ("mppi-s16-h0.5-r2", dict(first_samples=32, samples=16, horizon_scale=0.5, replan=2)),
+    ("mppi-s8-h0.5-r4", dict(first_samples=16, samples=8, horizon_scale=0.5, replan=4)),
+]
+
+FIELDS = ["config", "design", "task", "seed", "reward", "valid", "reason", "physics_steps",
+          "seconds", "world_version"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Point:
+    """One configuration's outcome over the workload (complete or not)."""
+    name: str
+    evaluations: int
+    invalid: int
+    mean_reward: float
+    steps: float
+    seconds: float
+    per_task: dict[str, float]
+    complete: bool
+    non_dominated: bool = False
+
+
+def planner(overrides: dict) -> PlannerConfig:
+    return planner_preset("paper", overrides)
+
+
+def workload() -> list[tuple[str, str, int]]:
+    return [(d, t, s) for d in DESIGNS for t in TASKS for s in SEEDS]
+
+
+def _evaluate(job):
+    """Worker: plan one (design, task, seed) with one configuration."""
+    from moghs.grammar import load_grammar
+    from moghs.robot import build_normalized_robot, presimulate
+    from moghs.tasks import get_task
+
+    name, overrides, design, task, seed = job
+    robot = build_normalized_robot(load_grammar().derive(DESIGNS[design]))
+    pre = presimulate(robot)
+    start = time.perf_counter()
+    if pre.self_collision:
+        return dict(config=name, design=design, task=task, seed=seed, reward="", valid=False,
+                    reason="self-collision", physics_steps=0, seconds=0.0)
+    res = get_task(task).evaluate(robot, pre, seed, planner(overrides), threads=1)
+    return dict(config=name, design=design, task=task, seed=seed,
+                reward="" if res.reward is None else repr(float(res.reward)), valid=res.valid,
+                reason=res.reason or "", physics_steps=res.physics_steps,
+                seconds=round(time.perf_counter() - start, 3))
+
+
+def read_rows(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def check_configs(out: Path, grid: list[tuple[str, dict]]) -> None:
+    """Refuse to mix evaluations of different settings under one name."""
+    path = out / "configs.json"
+    stored = json.loads(path.read_text()) if path.exists() else {}
+    now = {name: dataclasses.asdict(planner(o)) for name, o in grid}
+    if stored.get("world_version", WORLD_VERSION) != WORLD_VERSION:
+        sys.exit(f"{out} holds evaluations of world version {stored['world_version']}, this is "
+                 f"version {WORLD_VERSION}; use another --out")
+    for name, fields in now.items():
+        old = stored.get("configs", {}).get(name)
+        if old is not None and old != fields:
+            sys.exit(f"{out}: configuration '{name}' changed since its evaluations were made "
+                     f"({old} -> {fields}); rename it or use another --out")
+    merged = {**stored.get("configs", {}), **now}
+    path.write_text(json.dumps({"world_version": WORLD_VERSION, "configs": merged}, indent=1,
+                               sort_keys=True) + "\n")
+
+
+def summarise(rows: list[dict], grid: list[tuple[str, dict]]) -> list[Point]:
+    total = len(workload())
+    points = []
+    for name, _ in grid:
+        mine = [r for r in rows if r["config"] == name]
+        if not mine:
+            continue
+        rewards = np.array([float(r["reward"]) if r["valid"] == "True" else INVALID_REWARD
+                            for r in mine])
+        per_task = {t: float(np.mean([rw for r, rw in zip(mine, rewards) if r["task"] == t]))
+                    for t in TASKS if any(r["task"] == t for r in mine)}
+        points.append(Point(name, len(mine), sum(r["valid"] != "True" for r in mine),
+                            float(rewards.mean()),
+                            float(np.mean([int(r["physics_steps"]) for r in mine])),
+                            float(np.mean([float(r["seconds"]) for r in mine])), per_task,
+                            len(mine) == total))
+    done = [p for p in points if p.complete]
+    marked = []
+    for p in points:
+        nd = p.complete and not any(q.mean_reward >= p.mean_reward and q.steps <= p.steps
+                                    and (q.mean_reward > p.mean_reward or q.steps < p.steps)
+                                    for q in done)
+        marked.append(dataclasses.replace(p, non_dominated=nd))
+    return marked
+
+
+def write_tables(out: Path, points: list[Point], grid: list[tuple[str, dict]]) -> None:
+    overrides = dict(grid)
+    paper = next((p for p in points if p.name == "paper" and p.complete), None)
+    cols = ["config", "evaluations", "invalid", "mean_reward", "physics_steps", "seconds",
+            "steps_vs_paper", "reward_vs_paper", *[f"reward_{t}" for t in TASKS], "non_dominated",
+            "fields"]
+    with (out / "table.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        for p in points:
+            w.writerow([p.name, p.evaluations, p.invalid, f"{p.mean_reward:.4f}", f"{p.steps:.0f}",
+                        f"{p.seconds:.2f}",
+                        f"{p.steps / paper.steps:.4f}" if paper else "",
+                        f"{p.mean_reward - paper.mean_reward:+.4f}" if paper else "",
+                        *[f"{p.per_task[t]:.4f}" if t in p.per_task else "" for t in TASKS],
+                        p.non_dominated, json.dumps(overrides[p.name], sort_keys=True)])
+    lines = [f"# Planner frontier (world version {WORLD_VERSION})", "",
+             f"Workload: {len(DESIGNS)} README designs x seeds {list(SEEDS)} x tasks "
+             f"{', '.join(TASKS)} = {len(workload())} evaluations per configuration; invalid "
+             f"evaluations count as {INVALID_REWARD:g}. Machine: {os.cpu_count()} cores "
+             f"({platform.processor() or platform.machine()}); seconds are per evaluation with "
+             "one planner thread, two evaluations running at once. `*`: non-dominated.", "",
+             "| config | evals | invalid | mean reward | steps/eval | s/eval | steps vs paper | "
+             + " | ".join(TASKS) + " | fields |",
+             "|---|---|---|---|---|---|---|" + "---|" * len(TASKS) + "---|"]
+    for p in points:
+        star = " *" if p.non_dominated else ("" if p.complete else " (partial)")
+        lines.append(
+            f"| {p.name}{star} | {p.evaluations} | {p.invalid} | {p.mean_reward:.3f} | "
+            f"{p.steps:,.0f} | {p.seconds:.2f} | "
+            + (f"{p.steps / paper.steps:.3f}" if paper else "") + " | "
+            + " | ".join(f"{p.per_task[t]:.3f}" if t in p.per_task else "" for t in TASKS)
+            + f" | `{json.dumps(overrides[p.name], sort_keys=True)}` |")
+    (out / "table.md").write_text("\n".join(lines) + "\n")
+
+
+def plot(out: Path, points: list[Point]) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(8, 5.5))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    done = [p for p in points if p.complete]
+    for p in done:
+        ax.scatter(p.steps, p.mean_reward, marker="o" if p.non_dominated else "x",
+                   color="C3" if p.non_dominated else "C7", s=40, zorder=3)
+        ax.annotate(p.name, (p.steps, p.mean_reward), fontsize=7, xytext=(4, 3),
+                    textcoords="offset points")
+    front = sorted((p for p in done if p.non_dominated), key=lambda p: p.steps)
+    if front:
+        ax.plot([p.steps for p in front], [p.mean_reward for p in front], color="C3", lw=1,
+                drawstyle="steps-post", label="non-dominated")
+        ax.legend(loc="lower right")
+    ax.set_xscale("log")
+    ax.set_xlabel("physics steps per evaluation (log scale)")
+    ax.set_ylabel(f"mean reward over the workload ({len(workload())} evaluations)")
+    ax.set_title(f"Planner frontier (world version {WORLD_VERSION})")
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "frontier.png", dpi=120)
+    fig.savefig(out / "frontier.svg")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default="results/planner-frontier")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--configs", help="comma-separated names from the grid (default: all)")
+    ap.add_argument("--list", action="store_true", help="print the grid and exit")
+    args = ap.parse_args()
+    grid = GRID
+    if args.configs:
+        wanted = args.configs.split(",")
+        unknown = set(wanted) - {n for n, _ in GRID}
+        if unknown:
+            sys.exit(f"unknown configurations: {', '.join(sorted(unknown))}; see --list")
+        grid = [(n, o) for n, o in GRID if n in wanted]
+    if args.list:
+        from moghs.control.config import physics_steps_per_evaluation
+        for name, o in GRID:
+            cfg = planner(o)
+            h = cfg.horizon_for(16)
+            print(f"{name:22s} {physics_steps_per_evaluation(cfg, h):>10,} steps (flat, H {h})  {o}")
+        return
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    check_configs(out, grid)
+    path = out / "evaluations.csv"
+    rows = read_rows(path)
+    done = {(r["config"], r["design"], r["task"], int(r["seed"])) for r in rows}
+    new_file = not path.exists()
+    ctx = multiprocessing.get_context("spawn")
+    with path.open("a", newline="") as f, cf.ProcessPoolExecutor(args.workers, mp_context=ctx) as pool:
+        w = csv.DictWriter(f, FIELDS)
+        if new_file:
+            w.writeheader()
+        from tqdm import tqdm
+        for name, overrides in grid:
+            jobs = [(name, overrides, d, t, s) for d, t, s in workload()
+                    if (name, d, t, s) not in done]
+            if jobs:
+                for fut in tqdm(cf.as_completed([pool.submit(_evaluate, j) for j in jobs]),
+                                total=len(jobs), desc=name, unit="eval"):
+                    row = fut.result()
+                    row["world_version"] = WORLD_VERSION
+                    w.writerow(row)
+                    f.flush()
+                    rows.append({k: str(v) for k, v in row.items()})
+            points = summarise(rows, GRID)
+            write_tables(out, points, GRID)
+            plot(out, points)
+    for p in summarise(rows, GRID):
+        print(f"{p.name:24s} reward {p.mean_reward:7.3f}  steps {p.steps:12,.0f}  "
+              f"{p.seconds:6.2f} s/eval  {'*' if p.non_dominated else ' '}"
+              f"{'' if p.complete else f' (partial: {p.evaluations} evaluations)'}")
+
+
+if __name__ == "__main__":
+    main()
