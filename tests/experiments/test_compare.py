@@ -378,7 +378,7 @@ def test_results_files_are_written_and_consistent(finished):
             assert a == b, f.name
     assert MetricsResult.read(root / "metrics.json").to_json() == on_disk
     assert list(on_disk) == ["combo", "objectives", "episodes", "seeds", "preset", "evaluator",
-                             "upto", "skipped", "reference_point", "reference_rule",
+                             "current_world_version", "world_versions", "upto", "skipped", "reference_point", "reference_rule",
                              "reference_front", "runs", "summary", "best", "incomplete", "missing",
                              "hv_curves"]
 

@@ -80,6 +80,9 @@ def test_committed_metrics_json_round_trips_byte_for_byte():
     assert table_markdown(res) == (root / "table.md").read_text()
     assert res.reference_rule == results.REFERENCE_RULE
     assert res.evaluator == "tasks" and "evaluator" not in json.loads(text)
+    # its runs were made before runs recorded a world version: world version 1, written out
+    assert res.world_versions == (1,) and json.loads(text)["world_versions"] == [1]
+    assert {r["world_version"] for r in json.loads(text)["runs"]} == {1}
     assert res.reference_front.shape == (len(json.loads(text)["reference_front"]), 2)
 
 

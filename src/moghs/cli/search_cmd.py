@@ -184,12 +184,15 @@ def run_show_cmd(args) -> int:
     import numpy as np
 
     from moghs.experiments.metrics import hypervolume
-    from moghs.experiments.store import RunError, RunStore
+    from moghs.experiments.results import WORLD_VERSION_WHY
+    from moghs.experiments.runs import uses_world
+    from moghs.experiments.store import RunError, RunStore, current_world_version
     try:
         store = RunStore.open(args.run, readonly=True)
     except RunError as exc:
         raise UserError(str(exc)) from None
     settings = store.settings
+    world, current = store.world_version, current_world_version()
     done = store.episodes_done()
     members = store.pareto_members()
     points = np.array([m[2] for m in members]) if members else np.zeros((0, len(settings["tasks"])))
@@ -198,12 +201,20 @@ def run_show_cmd(args) -> int:
     secs = {k: float(np.sum([t.get(k, 0.0) for _, _, t in infos])) for k in ("design", "evaluate", "learn")}
     if args.json:
         print_json({"run": str(store.path), "settings": settings, "episodes_done": done,
+                    "world_version": world, "current_world_version": current,
                     "hypervolume": hv, "seconds": secs,
                     "pareto": [{"design_key": k, "rules": r, "rewards": v} for k, r, v in members]})
         return 0
     print(f"run        {store.path}")
     print(f"algorithm  {settings['algo']}   tasks {','.join(settings['tasks'])}   seed {settings['seed']}"
           f"   preset {settings['preset']}   evaluator {settings['evaluator']}")
+    if not uses_world(settings):
+        why = " (unused: the mock evaluator simulates nothing)"
+    elif world != current:
+        why = f" (this moghs simulates version {current}: {WORLD_VERSION_WHY})"
+    else:
+        why = ""
+    print(f"world      version {world}{why}")
     state = "complete" if store.is_complete() else "in progress or interrupted"
     print(f"progress   {done} / {settings['episodes']} episodes ({state})")
     print(f"time       design {secs['design']:.1f} s, evaluation {secs['evaluate']:.1f} s, "

@@ -27,9 +27,10 @@ import numpy as np
 from moghs.errors import MoghsError
 from . import metrics as M
 from .plots import Plot, plot_comparison
-from .results import LABELS, METRIC_NAMES, RUN_RULE, SHORT_LABELS, MetricsResult, compute_metrics
+from .results import (LABELS, METRIC_NAMES, RUN_RULE, SHORT_LABELS, MetricsResult, compute_metrics,
+                      world_version_note)
 from .runs import RunSummary, hypervolume_after_each, invalid_reward, read_run
-from .store import RunError, RunStore
+from .store import RunError, RunStore, current_world_version
 
 VIDEO_EVERY = 16  # physics steps per video frame: 240 Hz / 16 = 15 frames per second of motion
 VIDEO_FPS = 15
@@ -309,6 +310,22 @@ def _objectives_html(src: Source) -> str:
             f"{''.join(body)}</table>")
 
 
+def _world_html(src: Source) -> str:
+    """The world-version line of table.md: a warning where the runs are not all current."""
+    if src.metrics is not None:
+        note = src.metrics.world_note
+    else:
+        (label, s), = src.runs
+        note = world_version_note({label: s.world_version} if s.uses_world else {},
+                                  current_world_version())
+    if note is None:  # the mock evaluator simulates no world
+        return ""
+    warn, text = note
+    if warn:
+        return f"<p class='note' id='world-version'><b>World version</b>: {_e(text)}</p>"
+    return f"<p class='rule' id='world-version'>{_e(text)}</p>"
+
+
 def _metrics_html(src: Source) -> str:
     if src.metrics is not None:
         res = src.metrics
@@ -460,7 +477,7 @@ def _write(src: Source, source: Path, out: Path, videos: bool, max_cards: int, t
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <link rel="icon" href="data:,">
 <style>{_CSS}</style></head><body>
-<h1>{_e(src.title)}</h1><p class="sub">{subtitle}</p>
+<h1>{_e(src.title)}</h1><p class="sub">{subtitle}</p>{_world_html(src)}
 <h2>Metrics</h2>{_metrics_html(src)}
 <h2>Pareto fronts</h2><div class="plots">
 {_figures_html(plots, src, out)}</div>

@@ -10,6 +10,15 @@ recompute a statistic its own way. ``metrics.json`` is
 back into the same object, so a table made from the file equals the table made
 from the computation.
 
+World versions: every run records the world version its rewards were measured
+in (``moghs.sim.world.WORLD_VERSION``; runs that record none are version 1).
+A change of the world changes every planner reward and the passive height
+reward, so ``table.md`` and the report say which version made the table, and
+warn when its runs mix versions or are not of the version this moghs simulates.
+Runs of the mock evaluator simulate nothing and carry no version.
+``metrics.json`` records each run's version, their set and the version of the
+moghs that computed it (a metrics.json without them predates world versions: 1).
+
 One run per algorithm: a sample standard deviation of one value is undefined.
 ``table.md`` and the report then show the value alone; ``metrics.json`` and
 ``table.csv`` keep ``std = 0`` so every cell stays a number (``n`` says there
@@ -31,6 +40,7 @@ import numpy as np
 from moghs.errors import MoghsError
 
 from . import metrics as M
+from .store import UNRECORDED_WORLD_VERSION  # also that of a metrics.json made before them
 
 if TYPE_CHECKING:  # compare.py re-exports this module's names, so it cannot be imported here
     from .compare import Experiment
@@ -61,6 +71,33 @@ REFERENCE_RULE_ONE_SEED = " ".join((RULE_MAXIMISED, RULE_HV, RULE_DISTANCES, RUL
 RUN_RULE = " ".join((RULE_MAXIMISED, RULE_HV))
 
 MOCK_EVALUATOR = "mock"
+WORLD_VERSION_WHY = "planner and height rewards differ between versions"
+
+
+def world_version_note(versions: Mapping[str, int], current: int) -> tuple[bool, str] | None:
+    """What a table says of its runs' world versions: ``(warn, text)``, or None if no run has one.
+
+    ``versions`` maps each run that uses the world to the version it was made
+    with; ``current`` is the version this moghs simulates. All runs current:
+    ``(False, "World version 2.")``. Otherwise ``warn`` is True and the text
+    names the versions (and, when they are mixed, which runs used which).
+    """
+    if not versions:
+        return None
+    by_version: dict[int, list[str]] = {}
+    for run, v in versions.items():
+        by_version.setdefault(int(v), []).append(run)
+    if set(by_version) == {current}:
+        return False, f"World version {current}."
+    if len(by_version) == 1:
+        (v,) = by_version
+        return True, (f"made with world version {v}; this moghs simulates version {current} — "
+                      f"{WORLD_VERSION_WHY}, so rerun before comparing with new results.")
+    parts = [f"{v} ({', '.join(runs)})" for v, runs in sorted(by_version.items())]
+    listed = ", ".join(parts[:-1]) + " and " + parts[-1]
+    return True, (f"made with world versions {listed}; this moghs simulates version {current} — "
+                  f"{WORLD_VERSION_WHY}, so these runs do not compare with one another: rerun "
+                  f"those not made with version {current}.")
 
 
 class MetricsFileError(MoghsError, ValueError):
@@ -140,6 +177,7 @@ class RunMetrics:
     igd: float
     igd_plus: float
     compute_s: float  # design + evaluation + learning seconds
+    world_version: int | None  # the world its rewards come from; None for the mock evaluator
     front: np.ndarray  # [front_size, m]
 
     def metric(self, name: str) -> float:
@@ -153,11 +191,13 @@ class RunMetrics:
         return out
 
     @classmethod
-    def from_json(cls, data: Mapping, m: int) -> "RunMetrics":
+    def from_json(cls, data: Mapping, m: int, world_version: int | None = None) -> "RunMetrics":
+        """``world_version``: the run's version where ``data`` has none (an older metrics.json)."""
+        version = data.get("world_version", world_version)
         return cls(str(data["algo"]), int(data["seed"]), str(data["run"]), int(data["episodes_done"]),
                    bool(data["complete"]), int(data["front_size"]),
                    *(_number(data[k]) for k in ("hv", "hv_min_ref", "gd", "igd", "igd_plus")),
-                   float(data["compute_s"]),
+                   float(data["compute_s"]), None if version is None else int(version),
                    np.asarray(data["front"], dtype=float).reshape(-1, m))
 
 
@@ -185,6 +225,8 @@ class MetricsResult:
     ``upto`` is set for an equal-budget cut (every run as it stood after that
     many episodes; ``episodes`` is then the cut). ``missing`` lists planned runs
     that have not started; ``incomplete`` (derived) those short of the budget.
+    ``current_world_version`` is the world version of the moghs that computed
+    the metrics; each run has its own (``RunMetrics.world_version``).
     """
     combo: str
     objectives: tuple[str, ...]
@@ -201,6 +243,7 @@ class MetricsResult:
     missing: tuple[str, ...]
     hv_curves: dict[str, dict[int, np.ndarray]]  # algorithm -> seed -> HV after each episode
     evaluator: str = "tasks"
+    current_world_version: int = UNRECORDED_WORLD_VERSION
 
     @property
     def m(self) -> int:
@@ -222,6 +265,17 @@ class MetricsResult:
             sign = 1.0 if LOWER_IS_BETTER[k] else -1.0
             out[k] = min(self.summary, key=lambda a: sign * self.summary[a].stats[k].mean)
         return out
+
+    @property
+    def world_versions(self) -> tuple[int, ...]:
+        """The world versions of the runs that use the world (none for the mock evaluator)."""
+        return tuple(sorted({r.world_version for r in self.runs if r.world_version is not None}))
+
+    @property
+    def world_note(self) -> tuple[bool, str] | None:
+        """``(warn, text)`` on the runs' world versions (:func:`world_version_note`)."""
+        return world_version_note({r.run: r.world_version for r in self.runs
+                                   if r.world_version is not None}, self.current_world_version)
 
     @property
     def evaluated_by(self) -> str:
@@ -246,13 +300,16 @@ class MetricsResult:
         """The metrics.json layout (strict JSON: inf is null).
 
         ``evaluator`` is written only when it is not the default, so results of
-        real experiments keep the layout they were published with.
+        real experiments keep the layout they were published with. The world
+        versions are always written (a file without them predates them).
         """
         out: dict[str, Any] = {"combo": self.combo, "objectives": list(self.objectives),
                                "episodes": self.episodes, "seeds": list(self.seeds),
                                "preset": self.preset}
         if self.evaluator != "tasks":
             out["evaluator"] = self.evaluator
+        out |= {"current_world_version": self.current_world_version,
+                "world_versions": list(self.world_versions)}
         out |= {"upto": self.upto, "skipped": dict(self.skipped),
                 "reference_point": self.reference_point.tolist(),
                 "reference_rule": self.reference_rule,
@@ -268,6 +325,9 @@ class MetricsResult:
     def from_json(cls, data: Mapping) -> "MetricsResult":
         try:
             m = len(data["objectives"])
+            evaluator = str(data.get("evaluator", "tasks"))
+            # a file without world versions was made before they existed: version 1
+            old = None if evaluator == MOCK_EVALUATOR else UNRECORDED_WORLD_VERSION
             return cls(
                 combo=str(data["combo"]), objectives=tuple(data["objectives"]),
                 episodes=int(data["episodes"]), seeds=tuple(int(s) for s in data["seeds"]),
@@ -275,12 +335,14 @@ class MetricsResult:
                 reference_point=np.asarray(data["reference_point"], dtype=float),
                 reference_rule=str(data["reference_rule"]),
                 reference_front=np.asarray(data["reference_front"], dtype=float).reshape(-1, m),
-                runs=tuple(RunMetrics.from_json(r, m) for r in data["runs"]),
+                runs=tuple(RunMetrics.from_json(r, m, old) for r in data["runs"]),
                 summary={a: AlgorithmSummary.from_json(s) for a, s in data["summary"].items()},
                 missing=tuple(data["missing"]),
                 hv_curves={a: {int(seed): np.asarray(c, dtype=float) for seed, c in per.items()}
                            for a, per in data["hv_curves"].items()},
-                evaluator=str(data.get("evaluator", "tasks")))
+                evaluator=evaluator,
+                current_world_version=int(data.get("current_world_version",
+                                                   UNRECORDED_WORLD_VERSION)))
         except (KeyError, TypeError, ValueError) as exc:
             raise MetricsFileError(f"not a metrics.json of this version of moghs "
                                    f"({type(exc).__name__}: {exc})") from None
@@ -307,6 +369,7 @@ def compute_metrics(exp: "Experiment", upto: int | None = None) -> MetricsResult
     """
     from .compare import ExperimentError
     from .runs import hypervolume_after_each
+    from .store import current_world_version
     spec = exp.spec
     if upto is not None and not 1 <= upto <= spec.episodes:
         raise ExperimentError(f"upto must be between 1 and {spec.episodes}, got {upto}")
@@ -325,6 +388,7 @@ def compute_metrics(exp: "Experiment", upto: int | None = None) -> MetricsResult
         runs.append(RunMetrics(algo, seed, str(s.path.relative_to(exp.root)), s.episodes_done,
                                s.complete, int(len(s.front)), vals["hv"], vals["hv_min_ref"],
                                vals["gd"], vals["igd"], vals["igd_plus"], s.compute_s,
+                               s.world_version if s.uses_world else None,
                                np.asarray(s.front, dtype=float).reshape(-1, len(spec.tasks))))
     summary = {}
     for algo in dict.fromkeys(r.algo for r in runs):
@@ -341,7 +405,7 @@ def compute_metrics(exp: "Experiment", upto: int | None = None) -> MetricsResult
         reference_point=np.zeros(len(spec.tasks)),
         reference_rule=REFERENCE_RULE if len(spec.seeds) > 1 else REFERENCE_RULE_ONE_SEED,
         reference_front=reference, runs=tuple(runs), summary=summary, missing=tuple(missing),
-        hv_curves=curves, evaluator=spec.evaluator)
+        hv_curves=curves, evaluator=spec.evaluator, current_world_version=current_world_version())
 
 
 # -- table.md ------------------------------------------------------------------
@@ -363,6 +427,10 @@ def table_markdown(res: MetricsResult) -> str:
              f"{res.episodes} episodes per run{cut}, {seeds_text(res.seeds)}, "
              f"{res.evaluated_by}. Reference set: {len(res.reference_front)} "
              "designs (Pareto front of the union of all runs).", ""]
+    note = res.world_note
+    if note is not None:
+        warn, text = note
+        lines += [f"**World version**: {text}" if warn else text, ""]
     if res.preliminary:
         lines += [f"**Preliminary**: incomplete runs {', '.join(res.incomplete) or '-'}; "
                   f"not started {', '.join(res.missing) or '-'}.", ""]
@@ -435,7 +503,7 @@ def write_plots(exp: "Experiment", res: MetricsResult) -> list[Path]:
 
 __all__ = ["METRIC_NAMES", "ALL_METRICS", "LOWER_IS_BETTER", "LABELS", "REFERENCE_RULE", "RUN_RULE",
            "REFERENCE_RULE_ONE_SEED", "RULE_MAXIMISED", "RULE_HV", "RULE_DISTANCES",
-           "RULE_REEVALUATED", "RULE_SPREAD", "RULE_ONE_SEED",
+           "RULE_REEVALUATED", "RULE_SPREAD", "RULE_ONE_SEED", "world_version_note",
            "MetricsFileError", "Stat", "RunMetrics", "AlgorithmSummary", "MetricsResult",
            "compute_metrics", "json_safe", "table_markdown", "results_dir", "write_results",
            "algorithm_fronts", "write_plots"]

@@ -16,13 +16,22 @@ import numpy as np
 from moghs.search import ParetoArchive, SearchSettings, build, run_search
 from moghs.search.checkpoint import CheckpointError
 
-from .store import RunError, RunStore, RunWriteError
+from .store import (UNRECORDED_WORLD_VERSION, RunError, RunStore, RunWriteError,
+                    current_world_version)
 
 # The settings that make two runs the same experiment; the rest (workers, torch
 # threads, checkpoint spacing) only decide how fast it runs.
 IDENTITY_FIELDS = ("algo", "tasks", "episodes", "seed", "grammar", "preset", "planner_overrides",
                    "evaluator")
 EXECUTION_OVERRIDES = ("torch_threads",)
+# Evaluators whose rewards come from no simulation (a change of the world changes nothing).
+WORLDLESS_EVALUATORS = ("mock",)
+
+
+def uses_world(settings: SearchSettings | dict) -> bool:
+    """Whether a run's rewards come from the simulated world: the mock evaluator's do not."""
+    data = settings.to_json() if isinstance(settings, SearchSettings) else settings
+    return data.get("evaluator", "tasks") not in WORLDLESS_EVALUATORS
 
 
 def identity(settings: SearchSettings | dict) -> dict:
@@ -60,6 +69,7 @@ def drive(store: RunStore, settings: SearchSettings,
     Raises :class:`RunBusyError` when another process is driving the run.
     """
     store.lock()
+    check_world_version(store, settings)
     algo, evaluator = build(settings)
     try:
         archive = run_search(algo, evaluator, store, checkpoint_every=settings.checkpoint_every,
@@ -78,6 +88,27 @@ def drive(store: RunStore, settings: SearchSettings,
     return archive
 
 
+def check_world_version(store: RunStore, settings: SearchSettings) -> None:
+    """Refuse to continue a run in other physics than those that scored its first episodes.
+
+    A run's rewards are only comparable among themselves when one world version
+    measured them all, and the run records one version. A run with nothing
+    evaluated yet takes this moghs's version; a complete run has nothing left to
+    score. Mock runs simulate nothing, so any version continues them.
+    """
+    recorded, current = store.world_version, current_world_version()
+    if recorded == current or not uses_world(settings) or store.is_complete():
+        return
+    done = store.episodes_done()
+    if done == 0 and not store.evaluations():
+        store.set_meta("world_version", str(current))
+        return
+    raise RunError(f"{store.path} was made with world version {recorded} and this moghs simulates "
+                   f"version {current}: its remaining episodes would be scored in other physics "
+                   f"than its first {done}, so it is not continued; start a new run (this one "
+                   "stays readable by runs show, metrics and report)")
+
+
 @dataclasses.dataclass
 class RunSummary:
     """What the metrics need of one run, read from its database."""
@@ -90,6 +121,12 @@ class RunSummary:
     compute_s: float  # design + evaluation + learning seconds over all episodes
     episode_seconds: list[float] = dataclasses.field(default_factory=list)
     budget: int | None = None  # episodes that count (default: the run's own budget)
+    world_version: int = UNRECORDED_WORLD_VERSION  # as the run records it (store.world_version)
+
+    @property
+    def uses_world(self) -> bool:
+        """Its rewards come from the simulated world (not from the mock evaluator)."""
+        return uses_world(self.settings)
 
     @property
     def complete(self) -> bool:
@@ -127,7 +164,8 @@ def read_run(path: str | Path) -> RunSummary:
         seconds = [sum(t.get(k, 0.0) for k in ("design", "evaluate", "learn"))
                    for _, _, t in store.episode_infos()]
         return RunSummary(Path(path), settings, store.episodes_done(), front, vectors,
-                          [ev.key for ev in evals], float(sum(seconds)), seconds)
+                          [ev.key for ev in evals], float(sum(seconds)), seconds,
+                          world_version=store.world_version)
     finally:
         store.close()
 

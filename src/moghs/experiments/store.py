@@ -9,7 +9,10 @@ killed at any moment, and lets ``moghs runs show`` read a run in progress.
 
 Format 2 stores checkpoints as data (search/checkpoint.py), never pickles;
 format 1 runs are still read (runs show, metrics, report) but their pickled
-checkpoints are never loaded. Readers open the database read-only
+checkpoints are never loaded. A run records the world version it was created
+with (``moghs.sim.world.WORLD_VERSION``: which physics its rewards come from) in
+a ``world_version`` meta row; runs made before that row existed, of either
+format, read as world version 1. Readers open the database read-only
 (:meth:`RunStore.open` with ``readonly=True``), so a run on a read-only mount
 or in a received archive can be inspected without writing a byte.
 """
@@ -31,11 +34,18 @@ from moghs import __version__
 from moghs.search.evaluator import EvalOutcome
 from moghs.search.pareto import ParetoArchive
 from moghs.search.run import StoredEvaluation
+from moghs.sim import world as _world
 
 DB_NAME = "run.sqlite"
 FORMAT_VERSION = 2
 READABLE_FORMATS = ("1", "2")  # format 1: pickled checkpoints, never loaded
 HISTORY_EVERY = 100  # also keep the checkpoint of every 100th episode
+UNRECORDED_WORLD_VERSION = 1  # runs made before runs recorded a world version
+
+
+def current_world_version() -> int:
+    """The world version this moghs simulates (read at call time, so tests can change it)."""
+    return int(_world.WORLD_VERSION)
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (name TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -101,6 +111,7 @@ class RunStore:
                 conn.executescript(_SCHEMA)
                 conn.executemany("INSERT INTO meta VALUES (?, ?)", [
                     ("format_version", str(FORMAT_VERSION)), ("moghs_version", __version__),
+                    ("world_version", str(current_world_version())),
                     ("created", str(time.time())), ("settings", json.dumps(settings, sort_keys=True))])
         except (sqlite3.OperationalError, OSError) as exc:
             raise RunWriteError(f"{path}: cannot create the run there ({exc})") from None
@@ -220,6 +231,18 @@ class RunStore:
                     or not isinstance(data.get("episodes"), int):
                 raise ValueError("expected an object with tasks and episodes")
             return data
+
+    @property
+    def world_version(self) -> int:
+        """The world version the run's rewards were measured in (1 for runs that record none)."""
+        with self._reading("the run's world version"):
+            value = self.meta("world_version")
+            if value is None:
+                return UNRECORDED_WORLD_VERSION
+            version = int(value)
+            if version < 1:
+                raise ValueError(f"world version {value!r}; expected a positive integer")
+            return version
 
     def set_meta(self, name: str, value: str) -> None:
         with self.conn:
