@@ -258,6 +258,9 @@ def main() -> None:
     ap.add_argument("--out", default="results/planner-frontier")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--configs", help="comma-separated names from the grid (default: all)")
+    ap.add_argument("--tasks", help="comma-separated tasks of the workload to run now (default: "
+                    "all); the rest can follow in a later call, the table marks configurations "
+                    "whose workload is incomplete as partial")
     ap.add_argument("--list", action="store_true", help="print the grid and exit")
     args = ap.parse_args()
     grid = GRID
@@ -274,6 +277,13 @@ def main() -> None:
             h = cfg.horizon_for(16)
             print(f"{name:22s} {physics_steps_per_evaluation(cfg, h):>10,} steps (flat, H {h})  {o}")
         return
+    tasks = TASKS
+    if args.tasks:
+        tasks = tuple(args.tasks.split(","))
+        unknown = set(tasks) - set(TASKS)
+        if unknown:
+            sys.exit(f"unknown workload tasks: {', '.join(sorted(unknown))}; the workload has "
+                     f"{', '.join(TASKS)}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     check_configs(out, grid)
@@ -289,7 +299,7 @@ def main() -> None:
         from tqdm import tqdm
         for name, overrides in grid:
             jobs = [(name, overrides, d, t, s) for d, t, s in workload()
-                    if (name, d, t, s) not in done]
+                    if t in tasks and (name, d, t, s) not in done]
             if jobs:
                 for fut in tqdm(cf.as_completed([pool.submit(_evaluate, j) for j in jobs]),
                                 total=len(jobs), desc=name, unit="eval"):
