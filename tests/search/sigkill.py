@@ -40,8 +40,8 @@ def episodes_done(run: Path) -> int:
 def evaluations(run: Path) -> list[tuple]:
     conn = sqlite3.connect(f"{(run / 'run.sqlite').resolve().as_uri()}?mode=ro", uri=True)
     try:
-        return conn.execute("SELECT episode, design_key, rules, rewards, seeds FROM evaluations "
-                            "ORDER BY episode").fetchall()
+        return conn.execute("SELECT episode, slot, design_key, rules, rewards, seeds "
+                            "FROM evaluations ORDER BY episode, slot").fetchall()
     finally:
         conn.close()
 

@@ -200,11 +200,11 @@ def test_resume_reuses_an_evaluation_committed_before_a_kill(algo):
     _, recorder, _ = run_fresh(settings_for(algo), stop_after=k)
     checkpoint_before = recorder.checkpoint
     run_fresh(settings_for(algo), recorder=recorder, stop_after=1)  # runs episode k
-    assert k in recorder.evals and k in recorder.records
+    assert (k, 0) in recorder.evals and k in recorder.records
     # the kill: the episode record and checkpoint of k never made it
     del recorder.records[k], recorder.infos[k], recorder.timings[k]
     recorder.checkpoint = checkpoint_before
-    stored = recorder.evals[k]
+    stored = recorder.evals[k, 0]
     counting = []
 
     def wrap(ev):
@@ -215,7 +215,7 @@ def test_resume_reuses_an_evaluation_committed_before_a_kill(algo):
     requests = counting[0].requests
     episodes = ALGOS[algo][2]
     assert len(requests) == episodes - k - 1, "the evaluation of the killed episode was repeated"
-    assert recorder.evals[k] is stored
+    assert recorder.evals[k, 0] is stored
     assert evaluation_tuples(recorder) == evaluation_tuples(straight)
     assert sorted(recorder.records) == list(range(episodes))
 
@@ -223,8 +223,8 @@ def test_resume_reuses_an_evaluation_committed_before_a_kill(algo):
 def test_resume_rejects_a_different_recorded_design():
     from moghs.search import ResumeError
     _, recorder, _ = run_fresh(settings_for("random"), stop_after=2)
-    ev = recorder.evals[1]
-    recorder.evals[2] = dataclasses.replace(ev, episode=2, key="not-the-proposed-design")
+    ev = recorder.evals[1, 0]
+    recorder.evals[2, 0] = dataclasses.replace(ev, episode=2, key="not-the-proposed-design")
     with pytest.raises(ResumeError, match="episode 2"):
         run_fresh(settings_for("random"), recorder=recorder)
 
@@ -554,8 +554,8 @@ def test_ghs_v_hat_is_max_reward_along_sampled_paths():
     expected, order = {}, []
     for e in sorted(recorder.records):
         rec = recorder.records[e]
-        assert rec["reward"] == recorder.evals[e].outcome.rewards[0]
-        assert rec["path"][-1] == recorder.evals[e].key
+        assert rec["reward"] == recorder.evals[e, 0].outcome.rewards[0]
+        assert rec["path"][-1] == recorder.evals[e, 0].key
         for key in rec["path"]:
             if key not in expected:
                 order.append(key)

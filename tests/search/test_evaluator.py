@@ -40,3 +40,37 @@ def test_a_search_with_the_real_evaluator_scores_as_evaluate_does():
         assert [r.reward for r in again] == ev.outcome.rewards
         links = build_normalized_robot(grammar.derive(list(ev.rules))).links
         assert ev.outcome.rewards[0] == 10.0 / len(links)
+
+
+def test_a_batch_scored_together_scores_as_evaluate_does():
+    """``--batch 2``: the two designs' planner tasks share the worker pool at once (a thread
+    per design), and each outcome is still exactly ``moghs evaluate``'s."""
+    settings = SearchSettings(algo="random", tasks=TASKS, episodes=1, seed=4, preset="quick",
+                              workers=2, batch=2)
+    settings.validate()
+    algo, evaluator = build(settings)
+    assert evaluator._pool.workers == 2  # two planner tasks of two designs on two workers
+    recorder = MemoryRecorder()
+    heard = []
+    many = evaluator.evaluate_many
+
+    def listening(requests, on_outcome=None):
+        def hear(i, outcome):
+            heard.append(i)
+            on_outcome(i, outcome)
+        return many(requests, hear)
+
+    evaluator.evaluate_many = listening
+    try:
+        run_search(algo, evaluator, recorder)
+    finally:
+        evaluator.close()
+    evaluations = recorder.evaluations()
+    assert [(e.episode, e.slot) for e in evaluations] == [(0, 0), (0, 1)]
+    assert sorted(heard) == [0, 1]  # each committed as it finished, in whatever order
+    grammar = load_grammar()
+    for ev in evaluations:
+        assert ev.outcome.valid, ev.outcome.reasons
+        again = evaluate_design(list(ev.rules), TASKS, grammar, seed=list(ev.seeds),
+                                planner=planner_preset("quick"), threads=1)
+        assert [r.reward for r in again] == ev.outcome.rewards

@@ -50,6 +50,16 @@ def test_sigkill_resume_is_exact_for_ghs(tmp_path):
     _check(tmp_path, "ghs", 3)
 
 
+def test_sigkill_resume_is_exact_for_a_batched_run(tmp_path):
+    """``--batch 3``: killed at three points (a kill can land inside a batch, between the
+    commits of its slots), resumed each time, the run equals the straight one row for row."""
+    args = [*_args("moghs", 5, 16), "--batch", "3"]
+    straight, resumed, landed = straight_and_killed(args, tmp_path, [4, 8, 12])
+    assert landed == 3
+    assert len(straight) == 16 * 3
+    assert resumed == straight
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("algo, seed", [(a, s) for a in ("moghs", "ghs", "dweights", "nsga2")
                                         for s in (0, 11)] + [("dweights", 1)])

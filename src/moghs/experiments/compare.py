@@ -43,6 +43,9 @@ class CompareSpec:
     # Applied to every algorithm whose config has the field (e.g. opt_iter: not random's).
     algo_overrides: dict = dataclasses.field(default_factory=dict)
     evaluator: str = "tasks"  # "mock" for tests and speed checks
+    # designs per episode of every run (--batch); experiments from before batches have none: 1.
+    # An algorithm that takes no batch says so in its check and is skipped with the reason.
+    batch: int = 1
 
     def skipped(self) -> dict[str, str]:
         """Algorithms left out, with the reason: those the combination's protocol leaves out
@@ -57,6 +60,10 @@ class CompareSpec:
         for algo in self.algos:
             if algo in rules:
                 out[algo] = rules[algo]
+                continue
+            fields = {f.name for f in dataclasses.fields(algorithm_class(algo).config_class)}
+            if self.batch != 1 and "batch" not in fields:  # a config from before batches
+                out[algo] = f"{algo} proposes one design per episode and takes no batch"
                 continue
             config = self.settings(algo, self.seeds[0] if self.seeds else 0).algorithm_config()
             try:
@@ -78,12 +85,14 @@ class CompareSpec:
                               grammar=self.grammar, preset=self.preset,
                               planner_overrides=dict(self.planner_overrides),
                               algo_overrides=overrides, workers=self.workers,
-                              evaluator=self.evaluator)
+                              evaluator=self.evaluator, batch=self.batch)
 
     def validate(self) -> None:
         from moghs.config import ConfigError
         if self.episodes < 1:
             raise ConfigError(f"episodes must be at least 1, got {self.episodes}")
+        from moghs.search.session import check_batch
+        check_batch(self.batch)
         if len(self.tasks) < 2:  # fronts, their metrics and plots need two objectives
             raise ConfigError(f"a combination needs at least two tasks, got "
                               f"{', '.join(self.tasks) or 'none'}")

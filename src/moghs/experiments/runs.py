@@ -22,7 +22,9 @@ from .store import (UNRECORDED_WORLD_VERSION, RunError, RunStore, RunWriteError,
 # The settings that make two runs the same experiment; the rest (workers, torch
 # threads, checkpoint spacing) only decide how fast it runs.
 IDENTITY_FIELDS = ("algo", "tasks", "episodes", "seed", "grammar", "preset", "planner_overrides",
-                   "evaluator")
+                   "evaluator", "batch")
+# What a setting that a run stored before the setting existed means (a run without batch: 1).
+IDENTITY_DEFAULTS = {"batch": 1}
 EXECUTION_OVERRIDES = ("torch_threads",)
 # Evaluators whose rewards come from no simulation (a change of the world changes nothing).
 WORLDLESS_EVALUATORS = ("mock",)
@@ -36,7 +38,7 @@ def uses_world(settings: SearchSettings | dict) -> bool:
 
 def identity(settings: SearchSettings | dict) -> dict:
     data = settings.to_json() if isinstance(settings, SearchSettings) else dict(settings)
-    ident = {k: data.get(k) for k in IDENTITY_FIELDS}
+    ident = {k: data.get(k, IDENTITY_DEFAULTS.get(k)) for k in IDENTITY_FIELDS}
     ident["tasks"] = list(ident["tasks"] or [])
     ident["algo_overrides"] = {k: v for k, v in (data.get("algo_overrides") or {}).items()
                                if k not in EXECUTION_OVERRIDES}
@@ -116,7 +118,8 @@ class RunSummary:
     settings: dict
     episodes_done: int
     front: np.ndarray  # [n, m] the run's Pareto front (archive vectors)
-    vectors: np.ndarray  # [episodes_done, m] reward vector of each episode, invalid = sentinel
+    # [evaluations, m] reward vector of each evaluation (episode, then slot), invalid = sentinel
+    vectors: np.ndarray
     keys: list[str]
     compute_s: float  # design + evaluation + learning seconds over all episodes
     episode_seconds: list[float] = dataclasses.field(default_factory=list)
@@ -129,16 +132,23 @@ class RunSummary:
         return uses_world(self.settings)
 
     @property
+    def batch(self) -> int:
+        """Evaluations per episode (runs from before batches: 1)."""
+        return int(self.settings.get("batch", 1))
+
+    @property
     def complete(self) -> bool:
         return self.episodes_done >= (self.budget or self.settings["episodes"])
 
     def truncated(self, upto: int) -> "RunSummary":
-        """The run as it stood after its first ``upto`` episodes (for equal-budget comparisons)."""
-        n = min(upto, self.episodes_done, len(self.vectors))
-        short = dataclasses.replace(self, episodes_done=n, vectors=self.vectors[:n],
-                                    keys=self.keys[:n], episode_seconds=self.episode_seconds[:n],
+        """The run as it stood after its first ``upto`` episodes (for equal-budget comparisons),
+        with every evaluation of those episodes."""
+        n = min(upto, self.episodes_done, len(self.vectors) // self.batch)
+        k = n * self.batch
+        short = dataclasses.replace(self, episodes_done=n, vectors=self.vectors[:k],
+                                    keys=self.keys[:k], episode_seconds=self.episode_seconds[:n],
                                     compute_s=float(sum(self.episode_seconds[:n])), budget=upto)
-        _, fronts = front_after_each(short, every=max(1, n))
+        _, fronts = front_after_each(short, every=max(1, k))
         short.front = fronts[-1] if fronts else np.zeros((0, self.vectors.shape[1]))
         return short
 
@@ -171,24 +181,28 @@ def read_run(path: str | Path) -> RunSummary:
 
 
 def front_after_each(summary: RunSummary, every: int = 10):
-    """``(episodes, fronts)``: the run's Pareto front after every ``every``-th episode (and the last).
+    """``(evaluations, fronts)``: the run's Pareto front after every ``every``-th evaluation (and
+    the last). An evaluation is an episode where the run has one design per episode (B = 1);
+    a batched run's curve has B points per episode, so runs of any batch size compare at
+    equal numbers of evaluations.
 
     Replays the archive (re-evaluated designs keep their component-wise best
     vector), so the last front equals the stored one.
     """
     archive = ParetoArchive(summary.vectors.shape[1])
-    episodes, fronts = [], []
+    counts, fronts = [], []
     n = len(summary.vectors)
     for i, (key, v) in enumerate(zip(summary.keys, summary.vectors)):
         archive.insert(key, [], v)
         if (i + 1) % every == 0 or i + 1 == n:
-            episodes.append(i + 1)
+            counts.append(i + 1)
             fronts.append(archive.points(unique=True) if len(archive) else np.zeros((0, len(v))))
-    return episodes, fronts
+    return counts, fronts
 
 
 def hypervolume_after_each(summary: RunSummary) -> list[float]:
-    """The hypervolume (origin reference) of the run's front after each episode."""
+    """The hypervolume (origin reference) of the run's front after each evaluation (each
+    episode where B = 1)."""
     from .metrics import hypervolume
     _, fronts = front_after_each(summary, every=1)
     return [hypervolume(f) if len(f) else 0.0 for f in fronts]

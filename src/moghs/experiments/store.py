@@ -7,9 +7,14 @@ design DAG is rebuilt from the episode records) and the Pareto archive.
 WAL journaling keeps each commit atomic and durable when the process is
 killed at any moment, and lets ``moghs runs show`` read a run in progress.
 
+Format 3 keys evaluations by (episode, slot): an episode of a batched run
+(``--batch B``) evaluates B designs, slots 0..B-1, each committed as it finishes.
 Format 2 stores checkpoints as data (search/checkpoint.py), never pickles;
 format 1 runs are still read (runs show, metrics, report) but their pickled
-checkpoints are never loaded. A run records the world version it was created
+checkpoints are never loaded. Runs of formats 1 and 2 have one evaluation per
+episode (no slot column): they read as slot 0, and a format 2 run continued by
+this version keeps its format and its table (its settings have no batch, so
+B = 1 and only slot 0 is ever written). A run records the world version it was created
 with (``moghs.sim.world.WORLD_VERSION``: which physics its rewards come from) in
 a ``world_version`` meta row; runs made before that row existed, of either
 format, read as world version 1. Readers open the database read-only
@@ -33,12 +38,14 @@ from moghs.errors import MoghsError
 from moghs import __version__
 from moghs.search.evaluator import EvalOutcome
 from moghs.search.pareto import ParetoArchive
-from moghs.search.run import StoredEvaluation
+from moghs.search.run import StoredEvaluation, slot_info
 from moghs.sim import world as _world
 
 DB_NAME = "run.sqlite"
-FORMAT_VERSION = 2
-READABLE_FORMATS = ("1", "2")  # format 1: pickled checkpoints, never loaded
+FORMAT_VERSION = 3
+# format 1: pickled checkpoints, never loaded; formats 1 and 2: one evaluation per episode
+READABLE_FORMATS = ("1", "2", "3")
+SLOTTED_FORMAT = 3  # the first format whose evaluations have a slot
 HISTORY_EVERY = 100  # also keep the checkpoint of every 100th episode
 UNRECORDED_WORLD_VERSION = 1  # runs made before runs recorded a world version
 
@@ -50,9 +57,10 @@ def current_world_version() -> int:
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (name TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS evaluations (
-    episode INTEGER PRIMARY KEY, design_key TEXT NOT NULL, rules TEXT NOT NULL,
-    rewards TEXT NOT NULL, reasons TEXT NOT NULL, seeds TEXT NOT NULL, valid INTEGER NOT NULL,
-    seconds REAL NOT NULL, physics_steps INTEGER NOT NULL, created REAL NOT NULL);
+    episode INTEGER NOT NULL, slot INTEGER NOT NULL, design_key TEXT NOT NULL,
+    rules TEXT NOT NULL, rewards TEXT NOT NULL, reasons TEXT NOT NULL, seeds TEXT NOT NULL,
+    valid INTEGER NOT NULL, seconds REAL NOT NULL, physics_steps INTEGER NOT NULL,
+    created REAL NOT NULL, PRIMARY KEY (episode, slot));
 CREATE TABLE IF NOT EXISTS episodes (
     episode INTEGER PRIMARY KEY, info TEXT NOT NULL, record BLOB NOT NULL,
     timings TEXT NOT NULL, front_size INTEGER NOT NULL, created REAL NOT NULL);
@@ -253,36 +261,61 @@ class RunStore:
         return None if row is None else row[0]
 
     # -- Recorder interface --------------------------------------------------
-    def evaluation(self, episode: int) -> StoredEvaluation | None:
-        with self._reading(f"the evaluation of episode {episode}"):
-            row = self.conn.execute("SELECT * FROM evaluations WHERE episode=?", (episode,)).fetchone()
-            return None if row is None else self._eval(row)
+    @property
+    def _slotted(self) -> bool:
+        return self.format_version >= SLOTTED_FORMAT
+
+    def _select_evaluations(self) -> str:
+        slot = "slot" if self._slotted else "0"  # formats 1 and 2: one evaluation per episode
+        return (f"SELECT episode, {slot}, design_key, rules, rewards, reasons, seeds, seconds, "
+                "physics_steps FROM evaluations")
+
+    def evaluation(self, episode: int, slot: int = 0) -> StoredEvaluation | None:
+        return next((ev for ev in self.episode_evaluations(episode) if ev.slot == slot), None)
+
+    def episode_evaluations(self, episode: int) -> list[StoredEvaluation]:
+        """The committed evaluations of one episode, by slot (a killed batch: some slots)."""
+        order = " ORDER BY slot" if self._slotted else ""
+        with self._reading(f"the evaluations of episode {episode}"):
+            return [self._eval(r) for r in self.conn.execute(
+                self._select_evaluations() + " WHERE episode=?" + order, (episode,))]
 
     def evaluations(self, upto: int | None = None) -> list[StoredEvaluation]:
-        sql, args = "SELECT * FROM evaluations", ()
+        sql, args = self._select_evaluations(), ()
         if upto is not None:
             sql, args = sql + " WHERE episode <= ?", (upto,)
+        order = " ORDER BY episode, slot" if self._slotted else " ORDER BY episode"
         with self._reading("the evaluations"):
-            return [self._eval(r) for r in self.conn.execute(sql + " ORDER BY episode", args)]
+            return [self._eval(r) for r in self.conn.execute(sql + order, args)]
 
     @staticmethod
     def _eval(row) -> StoredEvaluation:
-        episode, key, rules, rewards, reasons, seeds, _, seconds, steps, _ = row
+        episode, slot, key, rules, rewards, reasons, seeds, seconds, steps = row
         values = json.loads(rewards)
         if not isinstance(values, list) or not all(
                 v is None or (isinstance(v, (int, float)) and math.isfinite(v)) for v in values):
-            raise ValueError(f"episode {episode} has rewards {rewards}; expected finite numbers "
+            where = f"episode {episode}" + (f" slot {slot}" if slot else "")
+            raise ValueError(f"{where} has rewards {rewards}; expected finite numbers "
                              "or null (invalid)")
         outcome = EvalOutcome(values, json.loads(reasons), seconds, steps)
-        return StoredEvaluation(episode, key, tuple(json.loads(rules)), tuple(json.loads(seeds)), outcome)
+        return StoredEvaluation(episode, key, tuple(json.loads(rules)), tuple(json.loads(seeds)),
+                                outcome, slot)
 
-    def record_evaluation(self, episode, proposal, outcome) -> None:
+    def record_evaluation(self, episode, slot, proposal, outcome) -> None:
+        if not self._slotted and slot != 0:
+            raise RunWriteError(f"{self.path} is a run of format {self.format_version}, which "
+                                f"holds one evaluation per episode; it cannot take slot {slot} "
+                                "of a batch")
         r = proposal.request
-        with self._writing(f"the evaluation of episode {episode}"), self.conn:
-            self.conn.execute("INSERT INTO evaluations VALUES (?,?,?,?,?,?,?,?,?,?)", (
-                episode, r.key, json.dumps(list(r.rules)), json.dumps(outcome.rewards),
-                json.dumps(outcome.reasons), json.dumps(list(r.seeds)), int(outcome.valid),
-                outcome.seconds, outcome.physics_steps, time.time()))
+        values = (episode, r.key, json.dumps(list(r.rules)), json.dumps(outcome.rewards),
+                  json.dumps(outcome.reasons), json.dumps(list(r.seeds)), int(outcome.valid),
+                  outcome.seconds, outcome.physics_steps, time.time())
+        with self._writing(f"the evaluation of episode {episode}, slot {slot}"), self.conn:
+            if self._slotted:
+                self.conn.execute("INSERT INTO evaluations VALUES (?,?,?,?,?,?,?,?,?,?,?)",
+                                  values[:1] + (slot,) + values[1:])
+            else:
+                self.conn.execute("INSERT INTO evaluations VALUES (?,?,?,?,?,?,?,?,?,?)", values)
 
     def record_episode(self, episode, info, record, timings, checkpoint, archive) -> None:
         blob = zlib.compress(json.dumps(record, separators=(",", ":")).encode(), 3)
@@ -383,21 +416,26 @@ class RunStore:
 
     def _export_csv(self, objectives, invalid_reward):
         infos = {e: i for e, i, _ in self.episode_infos()}
+        # a batched run's rows say which slot of its episode they are; a run of one design
+        # per episode keeps the columns it always had
+        batched = int(self.settings.get("batch", 1)) > 1
         designs = self.path / "designs.csv"
         with designs.open("w", newline="") as f:
             w = csv.writer(f)
             w.writerow(["rule_seq", "reward", "opt_seed", "episode", "design_key"]
                        + [f"reward_{o}" for o in objectives] + [f"opt_seed_{o}" for o in objectives]
-                       + [f"w_{o}" for o in objectives] + ["num_samples", "valid", "reason"])
+                       + [f"w_{o}" for o in objectives] + ["num_samples", "valid", "reason"]
+                       + (["slot"] if batched else []))
             for ev in self.evaluations():
                 vec = ev.outcome.vector(invalid_reward)
-                info = infos.get(ev.episode, {})
+                info = slot_info(infos.get(ev.episode, {}), ev.slot)
                 weight = info.get("weight") or [""] * len(objectives)
                 scalar = float(sum(a * b for a, b in zip(weight, vec))) if info.get("weight") else float(vec[0])
                 reason = "; ".join(r for r in ev.outcome.reasons if r)
                 w.writerow([str(list(ev.rules)), scalar, ev.seeds[0], ev.episode, ev.key]
                            + list(vec) + list(ev.seeds) + list(weight)
-                           + [info.get("num_samples", ""), int(ev.outcome.valid), reason])
+                           + [info.get("num_samples", ""), int(ev.outcome.valid), reason]
+                           + ([ev.slot] if batched else []))
         pareto = self.path / "pareto.csv"
         with pareto.open("w", newline="") as f:
             w = csv.writer(f)

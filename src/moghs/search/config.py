@@ -22,6 +22,10 @@ def _need(ok: bool, name: str, what: str, value) -> None:
         raise ConfigError(f"field '{name}' must be {what}, got {value!r}")
 
 
+def _whole(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
 def _finite(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
@@ -33,9 +37,14 @@ class RandomConfig:
     depth: int = 40
     max_tries: int = 1000  # random derivations per episode before giving up
     invalid_reward: float = -2.0  # what an invalid or above-bound objective scores
+    # designs per episode (--batch): proposed together, evaluated together, learnt from once;
+    # what the B designs are is each algorithm's to say (its module docstring)
+    batch: int = 1
 
     def __post_init__(self):
         _need(self.episodes >= 1, "episodes", "at least 1", self.episodes)
+        _need(_whole(self.batch) and self.batch >= 1, "batch", "a whole number of at least 1",
+              self.batch)
         _need(0 <= self.seed <= MAX_SEED, "seed", f"between 0 and {MAX_SEED}", self.seed)
         _need(1 <= self.depth <= 1000, "depth", "between 1 and 1000", self.depth)
         _need(self.max_tries >= 1, "max_tries", "at least 1", self.max_tries)

@@ -5,7 +5,14 @@ sequence, key, one seed per objective), get an outcome. Backends decide
 where the work runs: :class:`TaskEvaluator` scores a design as ``moghs evaluate``
 does, with the planner tasks in worker processes that live as long as the search;
 :class:`MockEvaluator` is a cheap deterministic stand-in for tests and speed
-measurements. A distributed backend (Ray) implements the same two methods.
+measurements. A distributed backend (Ray) implements the same methods.
+
+A batched episode (``--batch B``) hands its B requests to :meth:`Evaluator.evaluate_many`
+at once, so a backend may score them concurrently. Every outcome depends on its request
+alone (its design and seeds), never on what else is in flight or in which order work
+finishes; the outcomes come back in request order, and ``on_outcome`` hears of each one
+as it finishes, so the episode loop commits it at once and a run killed mid-batch keeps
+the evaluations already done.
 """
 
 from __future__ import annotations
@@ -14,7 +21,7 @@ import dataclasses
 import hashlib
 import os
 import time
-from typing import Protocol, Sequence
+from typing import Callable, Protocol, Sequence
 
 import numpy as np
 
@@ -44,21 +51,35 @@ class EvalOutcome:
         return np.array([invalid_reward if r is None else r for r in self.rewards], dtype=float)
 
 
+OnOutcome = Callable[[int, EvalOutcome], None]  # (index of the request, its outcome)
+
+
 class Evaluator(Protocol):
     objectives: tuple[str, ...]
 
     def evaluate(self, request: EvalRequest) -> EvalOutcome: ...
 
+    def evaluate_many(self, requests: Sequence[EvalRequest],
+                      on_outcome: OnOutcome | None = None) -> list[EvalOutcome]:
+        """The outcomes of ``requests``, in their order. This default scores them one after
+        the other; a backend with spare workers overrides it to score them concurrently."""
+        out = []
+        for i, request in enumerate(requests):
+            out.append(self.evaluate(request))
+            if on_outcome is not None:
+                on_outcome(i, out[-1])
+        return out
+
     def close(self) -> None: ...
 
 
-class TaskEvaluator:
+class TaskEvaluator(Evaluator):
     """The real objectives: registered tasks, scored by the same code path as
     ``moghs evaluate`` (:func:`moghs.tasks.evaluate_design`), with planner tasks in
     worker processes that live as long as the search."""
 
     def __init__(self, objectives: Sequence[str], grammar_source: str | None = None,
-                 planner: PlannerConfig = PlannerConfig(), workers: int = 0):
+                 planner: PlannerConfig = PlannerConfig(), workers: int = 0, batch: int = 1):
         from moghs.grammar import load_grammar
         from moghs.tasks import get_task
         from moghs.tasks.evaluate import TaskPool
@@ -68,25 +89,60 @@ class TaskEvaluator:
         self.grammar = load_grammar(self.grammar_source)
         self.planner = planner
         self.workers = workers if workers > 0 else (os.cpu_count() or 1)
-        planned = sum(1 for t in self.tasks if t.kind == "mpc")
-        self._pool = TaskPool(min(self.workers, planned)) if planned else None
+        self.planned = sum(1 for t in self.tasks if t.kind == "mpc")
+        # a batch of B designs has B x planned planner tasks that can run at once
+        slots = min(self.workers, self.planned * max(1, batch))
+        self._pool = TaskPool(slots) if self.planned else None
+        # threads of one evaluation (evaluate_design gives each planner task its share):
+        # the cores, shared out among the planner tasks that run at the same time
+        self._threads = (self.workers if slots <= self.planned
+                         else max(1, self.workers // slots) * self.planned)
 
     def evaluate(self, request: EvalRequest) -> EvalOutcome:
+        return self._evaluate(request, self.workers)
+
+    def _evaluate(self, request: EvalRequest, threads: int) -> EvalOutcome:
         from moghs.tasks import evaluate_design
         start = time.perf_counter()
         results = evaluate_design(request.rules, self.objectives, self.grammar, request.seeds,
-                                  self.planner, self.workers,
+                                  self.planner, threads,
                                   pool=self._pool.executor() if self._pool else None)
         return EvalOutcome([r.reward if r.valid else None for r in results],
                            [r.reason for r in results], time.perf_counter() - start,
                            sum(r.physics_steps for r in results))
+
+    def evaluate_many(self, requests, on_outcome=None):
+        """Every design's planner tasks go to the shared worker pool at once; a thread per
+        design does its in-process part (derivation, presimulation, design-only tasks)
+        and waits for its planner tasks. Without planner tasks nothing would run in
+        parallel, so the designs are scored in order."""
+        if self._pool is None or len(requests) < 2:
+            return Evaluator.evaluate_many(self, requests, on_outcome)
+        import concurrent.futures as futures
+        out: list[EvalOutcome | None] = [None] * len(requests)
+        threads = futures.ThreadPoolExecutor(max_workers=len(requests))
+        try:
+            running = {threads.submit(self._evaluate, r, self._threads): i
+                       for i, r in enumerate(requests)}
+            for fut in futures.as_completed(running):
+                i = running[fut]
+                out[i] = fut.result()
+                if on_outcome is not None:
+                    on_outcome(i, out[i])
+        except BaseException:
+            # an interrupt or a failed commit: do not wait here for the designs in flight
+            # (close() stops the worker pool they wait on)
+            threads.shutdown(wait=False, cancel_futures=True)
+            raise
+        threads.shutdown()
+        return out
 
     def close(self) -> None:
         if self._pool is not None:
             self._pool.close()
 
 
-class MockEvaluator:
+class MockEvaluator(Evaluator):
     """Deterministic, structured stand-in: objectives are cheap functions of the morphology.
 
     Objective i scores a different trade-off (more legs, fewer links, more

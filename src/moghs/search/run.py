@@ -1,13 +1,21 @@
 """The episode loop, with the persistence contract that makes runs resumable.
 
 Order inside episode e, and why:
-1. ``propose`` (deterministic given the state restored from checkpoint e-1);
-2. the evaluation, committed at once; on resume a committed evaluation of e
-   is reused, never repeated (and must be for the same design);
-3. ``observe`` (bookkeeping, learning);
+1. ``propose_batch``: the episode's B distinct designs, slots 0..B-1
+   (deterministic given the state restored from checkpoint e-1);
+2. the evaluations, handed to the evaluator together (it may run them
+   concurrently) and each committed the moment it finishes, keyed by
+   (episode, slot); on resume a committed evaluation of e is reused, never
+   repeated (and must be of the same design), and only the missing slots are
+   evaluated;
+3. ``observe_batch`` (bookkeeping, one learning step for the whole batch), the
+   Pareto archive taking every design in slot order;
 4. the episode record and checkpoint, committed together.
-A run killed anywhere therefore resumes from checkpoint e-1 or e, and with a
-checkpoint every episode it reproduces an uninterrupted run exactly.
+A run killed anywhere, mid-batch included, therefore resumes from checkpoint
+e-1 or e, and with a checkpoint every episode it reproduces an uninterrupted run
+exactly: nothing after step 1 depends on which slots finished first, how many
+workers ran them, or which were evaluated before a kill. B = 1 is the loop as it
+was before batches.
 
 Each episode record also carries, under ``SPACE_LOG``, the first derivation of
 every design state the episode made known (:meth:`DesignSpace.take_log`):
@@ -19,6 +27,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import json
 import time
 from typing import Callable, Iterable, Protocol
@@ -45,16 +54,20 @@ class StoredEvaluation:
     rules: tuple[int, ...]
     seeds: tuple[int, ...]
     outcome: EvalOutcome
+    slot: int = 0  # the design's place in its episode's batch
 
 
 class Recorder(Protocol):
     """Where a run's history lives (the SQLite run store implements this)."""
 
-    def evaluation(self, episode: int) -> StoredEvaluation | None: ...
+    def episode_evaluations(self, episode: int) -> list[StoredEvaluation]: ...
 
-    def evaluations(self, upto: int | None = None) -> Iterable[StoredEvaluation]: ...
+    def evaluations(self, upto: int | None = None) -> Iterable[StoredEvaluation]:
+        """Every evaluation of the episodes up to ``upto``, by episode, then slot."""
+        ...
 
-    def record_evaluation(self, episode: int, proposal: Proposal, outcome: EvalOutcome) -> None: ...
+    def record_evaluation(self, episode: int, slot: int, proposal: Proposal,
+                          outcome: EvalOutcome) -> None: ...
 
     def record_episode(self, episode: int, info: dict, record: dict, timings: dict,
                        checkpoint: bytes | None, archive: ParetoArchive) -> None: ...
@@ -67,12 +80,17 @@ class Recorder(Protocol):
 @dataclasses.dataclass
 class Progress:
     episode: int  # episodes completed
-    total: int
+    total: int  # the episode budget
     algorithm: dict
     archive: ParetoArchive
-    evaluations: int
+    evaluations: int  # evaluations completed (episodes x batch)
     eval_seconds: float
     last_outcome: EvalOutcome | None
+    batch: int = 1  # evaluations per episode
+
+    @property
+    def total_evaluations(self) -> int:
+        return self.total * self.batch
 
 
 def restore(algo: Algorithm, recorder: Recorder, archive: ParetoArchive, invalid_reward: float) -> int:
@@ -104,29 +122,77 @@ def run_search(algo: Algorithm, evaluator: Evaluator, recorder: Recorder,
                     on_progress, stop_after)
 
 
+def _check_batch(algo, episode: int, proposals: list[Proposal]) -> None:
+    """The algorithm kept the batch contract: B proposals of B distinct designs."""
+    keys = [p.request.key for p in proposals]
+    if len(keys) != algo.batch or len(set(keys)) != len(keys):
+        raise SearchError(f"{algo.name or type(algo).__name__}: episode {episode} proposed "
+                          f"{len(keys)} designs ({len(set(keys))} distinct) for a batch of "
+                          f"{algo.batch} distinct designs")
+
+
+def episode_info(proposals: list[Proposal]) -> dict:
+    """The episode's design-phase info: the proposal's own for B = 1 (as before batches),
+    one entry per slot under ``slots`` for a batch."""
+    return proposals[0].info if len(proposals) == 1 else {"slots": [p.info for p in proposals]}
+
+
+def slot_info(info: dict, slot: int) -> dict:
+    """What the design phase knew of one slot's design (see :func:`episode_info`)."""
+    slots = info.get("slots")
+    return info if slots is None else (slots[slot] if slot < len(slots) else {})
+
+
+def _evaluate(episode, proposals, evaluator, recorder) -> tuple[list[EvalOutcome], float]:
+    """The batch's outcomes in slot order: the committed ones reused, the others evaluated
+    (together) and each committed as it finishes; also the seconds spent evaluating here."""
+    outcomes: list[EvalOutcome | None] = [None] * len(proposals)
+    for stored in recorder.episode_evaluations(episode):
+        slot = stored.slot
+        proposed = proposals[slot].request.key if slot < len(proposals) else None
+        if stored.key != proposed:
+            raise ResumeError(
+                f"episode {episode}: the recorded evaluation of slot {slot} is of design "
+                f"{stored.key} but the resumed search proposed {proposed or 'no design there'}; "
+                "the run is not reproducible here (different library versions, thread counts "
+                "or batch size?)")
+        outcomes[slot] = stored.outcome
+    missing = [s for s, o in enumerate(outcomes) if o is None]
+    if not missing:
+        return outcomes, 0.0
+
+    def commit(i: int, outcome: EvalOutcome) -> None:
+        recorder.record_evaluation(episode, missing[i], proposals[missing[i]], outcome)
+
+    # an evaluator that only has evaluate() gets the protocol's in-order evaluate_many
+    many = getattr(evaluator, "evaluate_many", None) or functools.partial(
+        Evaluator.evaluate_many, evaluator)
+    fresh = many([proposals[s].request for s in missing], commit)
+    if len(fresh) != len(missing):
+        raise SearchError(f"episode {episode}: the evaluator returned {len(fresh)} outcomes "
+                          f"for {len(missing)} designs")
+    for slot, outcome in zip(missing, fresh):
+        outcomes[slot] = outcome
+    return outcomes, float(sum(o.seconds for o in fresh))
+
+
 def _run(algo, evaluator, recorder, archive, checkpoint_every, on_progress, stop_after):
     invalid = algo.config.invalid_reward
     start = restore(algo, recorder, archive, invalid)
-    n_evals, eval_seconds, done_here = start, 0.0, 0
+    batch = algo.batch
+    n_evals, eval_seconds, done_here = start * batch, 0.0, 0
     for episode in range(start, algo.episodes):
         t0 = time.perf_counter()
-        proposal = algo.propose(episode)
+        proposals = algo.propose_batch(episode)
+        _check_batch(algo, episode, proposals)
         t1 = time.perf_counter()
-        stored = recorder.evaluation(episode)
-        if stored is not None:
-            if stored.key != proposal.request.key:
-                raise ResumeError(
-                    f"episode {episode}: the recorded evaluation is of design {stored.key} but the "
-                    f"resumed search proposed {proposal.request.key}; the run is not reproducible "
-                    "here (different library versions or thread counts?)")
-            outcome = stored.outcome
-        else:
-            outcome = evaluator.evaluate(proposal.request)
-            recorder.record_evaluation(episode, proposal, outcome)
-            eval_seconds += outcome.seconds
+        outcomes, seconds = _evaluate(episode, proposals, evaluator, recorder)
+        eval_seconds += seconds
         t2 = time.perf_counter()
-        archive.insert(proposal.request.key, list(proposal.request.rules), outcome.vector(invalid))
-        record = algo.observe(episode, proposal, outcome)
+        for proposal, outcome in zip(proposals, outcomes):
+            archive.insert(proposal.request.key, list(proposal.request.rules),
+                           outcome.vector(invalid))
+        record = algo.observe_batch(episode, proposals, outcomes)
         record[SPACE_LOG] = algo.space.take_log()
         t3 = time.perf_counter()
         last = episode + 1 == algo.episodes
@@ -134,12 +200,13 @@ def _run(algo, evaluator, recorder, archive, checkpoint_every, on_progress, stop
         if checkpoint_every > 0 and ((episode + 1) % checkpoint_every == 0 or last):
             checkpoint = ckpt.encode(algo.state())
         timings = {"design": t1 - t0, "evaluate": t2 - t1, "learn": t3 - t2}
-        recorder.record_episode(episode, proposal.info, record, timings, checkpoint, archive)
-        n_evals += 1
+        recorder.record_episode(episode, episode_info(proposals), record, timings, checkpoint,
+                                archive)
+        n_evals += batch
         done_here += 1
         if on_progress is not None:
             on_progress(Progress(episode + 1, algo.episodes, algo.progress(), archive, n_evals,
-                                 eval_seconds, outcome))
+                                 eval_seconds, outcomes[-1], batch))
         if stop_after is not None and done_here >= stop_after:
             break
     return archive
@@ -149,21 +216,22 @@ class MemoryRecorder:
     """A recorder that keeps everything in memory (tests, throwaway runs)."""
 
     def __init__(self):
-        self.evals: dict[int, StoredEvaluation] = {}
+        self.evals: dict[tuple[int, int], StoredEvaluation] = {}  # by (episode, slot)
         self.records: dict[int, dict] = {}
         self.infos: dict[int, dict] = {}
         self.timings: dict[int, dict] = {}
         self.checkpoint: tuple[int, bytes] | None = None
 
-    def evaluation(self, episode):
-        return self.evals.get(episode)
+    def episode_evaluations(self, episode):
+        return [e for (ep, _), e in sorted(self.evals.items()) if ep == episode]
 
     def evaluations(self, upto=None):
-        return [e for k, e in sorted(self.evals.items()) if upto is None or k <= upto]
+        return [e for (ep, _), e in sorted(self.evals.items()) if upto is None or ep <= upto]
 
-    def record_evaluation(self, episode, proposal, outcome):
+    def record_evaluation(self, episode, slot, proposal, outcome):
         r = proposal.request
-        self.evals[episode] = StoredEvaluation(episode, r.key, tuple(r.rules), tuple(r.seeds), outcome)
+        self.evals[episode, slot] = StoredEvaluation(episode, r.key, tuple(r.rules),
+                                                     tuple(r.seeds), outcome, slot)
 
     def record_episode(self, episode, info, record, timings, checkpoint, archive):
         self.records[episode] = json.loads(json.dumps(record))  # as a store keeps it

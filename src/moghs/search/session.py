@@ -33,6 +33,8 @@ class SearchSettings:
     workers: int = 0
     evaluator: str = "tasks"
     checkpoint_every: int = 1
+    # designs per episode (--batch); runs stored before batches existed have none: 1
+    batch: int = 1
 
     def validate(self) -> None:
         """Every check that can fail, before anything is written: a run that exists can run."""
@@ -50,6 +52,7 @@ class SearchSettings:
                     raise UnknownTaskError(t)
         if self.episodes < 1:
             raise ConfigError(f"episodes must be at least 1, got {self.episodes}")
+        check_batch(self.batch)
         check_parallelism("workers", self.workers)  # above the cores: lowered, with a warning
         if self.checkpoint_every < 1:
             raise ConfigError("checkpoint_every must be at least 1")
@@ -65,10 +68,16 @@ class SearchSettings:
             except ValueError:
                 raise ConfigError(f"weight must be numbers separated by commas, got "
                                   f"{overrides['weight']!r}") from None
-        base = cls.config_class(episodes=self.episodes, seed=self.seed)
-        if "episodes" in overrides or "seed" in overrides:
-            raise ConfigError("set episodes and seed with --episodes and --seed")
-        return with_overrides(base, overrides)
+        for name in ("episodes", "seed", "batch"):
+            if name in overrides:
+                raise ConfigError(f"set {name} with --{name}, not --set {name}=...")
+        fixed = {"episodes": self.episodes, "seed": self.seed}
+        if "batch" in {f.name for f in dataclasses.fields(cls.config_class)}:
+            fixed["batch"] = self.batch
+        elif self.batch != 1:  # a plugin's config without the field: one design per episode
+            raise ConfigError(f"{self.algo} proposes one design per episode and takes no batch; "
+                              f"run it with --batch 1 (got {self.batch})")
+        return with_overrides(cls.config_class(**fixed), overrides)
 
     def to_json(self) -> dict:
         return dataclasses.asdict(self)
@@ -76,6 +85,13 @@ class SearchSettings:
     @classmethod
     def from_json(cls, data: dict) -> "SearchSettings":
         return cls(**data)
+
+
+def check_batch(batch) -> None:
+    """``--batch``: a whole number of designs per episode, at least one."""
+    if not isinstance(batch, int) or isinstance(batch, bool) or batch < 1:
+        raise ConfigError(f"batch must be a whole number of designs per episode, at least 1, "
+                          f"got {batch!r}")
 
 
 def build(settings: SearchSettings):
@@ -91,5 +107,5 @@ def build(settings: SearchSettings):
         cores = os.cpu_count() or 1
         evaluator = TaskEvaluator(settings.tasks, settings.grammar,
                                   planner_preset(settings.preset, settings.planner_overrides),
-                                  min(settings.workers, cores))
+                                  min(settings.workers, cores), settings.batch)
     return algo, evaluator

@@ -1,12 +1,20 @@
 """The interface every search algorithm implements, and the registry that names them.
 
-An episode has three phases: ``propose`` (design phase: pick the design to
-evaluate), evaluation (done by the driver through an Evaluator, so that a
-killed run never repeats a finished evaluation), and ``observe`` (bookkeeping
-and learning). ``observe`` returns a JSON-able record of the episode; the
-part of the algorithm's state that is not network weights or RNG state must
-be rebuildable by :meth:`Algorithm.replay` from those records, which is how a
-run resumes from a small checkpoint.
+An episode has three phases: ``propose_batch`` (design phase: pick the B designs
+to evaluate, B = ``config.batch``, 1 unless ``--batch`` says otherwise),
+evaluation (done by the driver through an Evaluator, so that a killed run never
+repeats a finished evaluation), and ``observe_batch`` (bookkeeping, and one
+learning step for the whole batch). ``observe_batch`` returns a JSON-able record
+of the episode; the part of the algorithm's state that is not network weights or
+RNG state must be rebuildable by :meth:`Algorithm.replay` from those records,
+which is how a run resumes from a small checkpoint.
+
+An algorithm that evaluates one design per episode only writes ``propose`` and
+``observe``; the batch methods wrap them, and :meth:`Algorithm.check` refuses a
+batch above 1 for it, since B calls of ``observe`` would learn B times. One that
+takes batches overrides both batch methods and says in its docstring what its B
+designs are. Within a batch the designs are distinct: the driver refuses a batch
+that names a design twice.
 """
 
 from __future__ import annotations
@@ -57,6 +65,10 @@ class Algorithm:
             span = (f"{cls.min_objectives}" if cls.min_objectives == cls.max_objectives
                     else f"{cls.min_objectives} to {cls.max_objectives}")
             raise ConfigError(f"{cls.name} is defined for {span} objectives, got {m}")
+        batch = getattr(config, "batch", 1)
+        if batch > 1 and cls.propose_batch is Algorithm.propose_batch:
+            raise ConfigError(f"{cls.name} proposes one design per episode and takes no batch; "
+                              f"run it with --batch 1 (got {batch})")
 
     def __init__(self, config, objectives: tuple[str, ...], space: DesignSpace):
         type(self).check(config, tuple(objectives))
@@ -76,11 +88,28 @@ class Algorithm:
         (learning.torch_threads) instead of the algorithm changing a process-wide setting."""
         return getattr(self.config, "torch_threads", 0)
 
+    @property
+    def batch(self) -> int:
+        """Designs per episode (B)."""
+        return getattr(self.config, "batch", 1)
+
     def propose(self, episode: int) -> Proposal:
+        """The one design of an episode, for an algorithm that takes no batches."""
         raise NotImplementedError
 
     def observe(self, episode: int, proposal: Proposal, outcome: EvalOutcome) -> dict:
         raise NotImplementedError
+
+    def propose_batch(self, episode: int) -> list[Proposal]:
+        """The B distinct designs of episode ``episode``, in slot order (deterministic given
+        the state restored from the previous episode's checkpoint)."""
+        return [self.propose(episode)]
+
+    def observe_batch(self, episode: int, proposals: list[Proposal],
+                      outcomes: list[EvalOutcome]) -> dict:
+        """Learn from the whole batch at once; the episode record."""
+        (proposal,), (outcome,) = proposals, outcomes
+        return self.observe(episode, proposal, outcome)
 
     def replay(self, episode: int, record: dict) -> None:
         """Rebuild non-network state from an episode record (see module docstring)."""

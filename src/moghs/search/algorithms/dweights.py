@@ -9,6 +9,11 @@ the paper leaves the baseline out of its three-objective combination, which is
 a rule of that combination (experiments/combos.py), not of the algorithm.
 A budget smaller than the lattice gives the first weights one episode each and
 the rest none, as the budget split has always done.
+
+Batches (``--batch B``) are per sub-run: each weight's GHS sub-run takes B
+designs per episode of its share (GHS's batch: the B best distinct candidates
+of its design phase) and learns once per episode, so the run evaluates
+``episodes × B`` designs and every weight keeps its share of them.
 """
 
 from __future__ import annotations
@@ -66,16 +71,17 @@ class DiscreteWeights(Algorithm):
             self.sub_index = i
         return self.sub
 
-    def propose(self, episode):
+    def propose_batch(self, episode):
         i, j = self._locate(episode)
-        prop = self._sub_run(i).propose(j)
-        prop.info["sub_run"] = i
-        prop.info["weight"] = self.grid[i].tolist()
-        return prop
+        props = self._sub_run(i).propose_batch(j)
+        for prop in props:
+            prop.info["sub_run"] = i
+            prop.info["weight"] = self.grid[i].tolist()
+        return props
 
-    def observe(self, episode, proposal, outcome):
+    def observe_batch(self, episode, proposals, outcomes):
         i, j = self._locate(episode)
-        record = self._sub_run(i).observe(j, proposal, outcome)
+        record = self._sub_run(i).observe_batch(j, proposals, outcomes)
         record["sub_run"] = i
         return record
 

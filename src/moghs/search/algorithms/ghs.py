@@ -6,6 +6,19 @@ sampled path passed through s, and 25 Adam steps on uniformly sampled pool
 states. Two recorded deviations: the K rollouts run in lockstep (same
 choices, batched scoring), and the unbounded "retry until valid" loop is
 capped at ``max_trials`` (spec §8 row 6).
+
+Batches (``--batch B``). Random search draws B designs independently, each as
+with B = 1; a design already in the batch is redrawn (up to ``max_tries`` draws
+per slot), so the B are distinct. GHS runs one design phase per episode: the
+ε-greedy rollouts of B = 1 (K of them, or one with probability ε_sample), then,
+while they hold fewer than B distinct designs, as many more rollouts as designs
+are missing (up to ``max_trials`` rounds). The B distinct candidates with the
+highest predicted value are evaluated, best first, each with its own planner
+seeds, and V̂ is updated with all B rewards in slot order before the one
+learning step of the episode. K rollouts, not B, remain the design phase: with
+ε_sample's single rollout, the batch is B rollouts taken as they come. B = 1 is
+the loop as it always was, draw for draw, and its records keep their B = 1 form;
+a batch's record lists its slots.
 """
 
 from __future__ import annotations
@@ -17,7 +30,7 @@ from moghs.config import ConfigError
 
 from ..config import GHSConfig, RandomConfig
 from ..evaluator import EvalOutcome, EvalRequest
-from .base import Algorithm, Proposal, register_algorithm
+from .base import Algorithm, Proposal, SearchError, register_algorithm
 from .learning import Learner, LearningAlgorithm, encodings, schedules
 from .rollouts import lockstep_rollouts
 
@@ -26,11 +39,23 @@ from .rollouts import lockstep_rollouts
 class RandomSearch(Algorithm):
     config_class = RandomConfig
 
-    def propose(self, episode: int) -> Proposal:
-        key, rules, path = self.random_design(self.config.depth, self.config.max_tries)
-        return Proposal(EvalRequest(key, tuple(rules), self.draw_seeds()), {}, path)
+    def propose_batch(self, episode: int) -> list[Proposal]:
+        c = self.config
+        out, taken = [], set()
+        for slot in range(c.batch):
+            for _ in range(c.max_tries):
+                key, rules, path = self.random_design(c.depth, c.max_tries)
+                if key not in taken:
+                    break
+            else:
+                raise SearchError(f"episode {episode}: {c.max_tries} random designs in a row "
+                                  f"were already in the batch; found {slot} distinct designs "
+                                  f"of the {c.batch} asked for (lower --batch)")
+            taken.add(key)
+            out.append(Proposal(EvalRequest(key, tuple(rules), self.draw_seeds()), {}, path))
+        return out
 
-    def observe(self, episode, proposal, outcome) -> dict:
+    def observe_batch(self, episode, proposals, outcomes) -> dict:
         return {}
 
 
@@ -65,40 +90,60 @@ class GHS(LearningAlgorithm):
         self.learner.net.eval()
         return self.learner.net.predict(encodings(self.space, self.encoder, keys))
 
-    def propose(self, episode: int) -> Proposal:
+    def propose_batch(self, episode: int) -> list[Proposal]:
         c = self.config
         eps, eps_sample = self._eps = schedules(c, episode)
         k = 1 if self.rng.random() < eps_sample else c.num_samples
         cands = lockstep_rollouts(self.space, self.rng, k, c.depth, eps, self._score, c.max_trials,
                                   stats=self.counts)
-        preds = self._score([cd.key for cd in cands])
-        best = int(np.argmax(preds))  # strictly highest; first wins ties
-        chosen = cands[best]
-        info = {"eps": eps, "eps_sample": eps_sample, "num_samples": k,
-                "predicted": float(preds[best]), "repeated": chosen.key in self.v_hat}
-        return Proposal(EvalRequest(chosen.key, tuple(chosen.rules), self.draw_seeds()), info,
-                        chosen.path)
+        rounds = 0
+        while len({cd.key for cd in cands}) < c.batch:
+            rounds += 1
+            if rounds > c.max_trials:
+                raise SearchError(f"episode {episode}: {len({cd.key for cd in cands})} distinct "
+                                  f"designs in {len(cands)} rollouts, fewer than the batch of "
+                                  f"{c.batch} (lower --batch)")
+            missing = c.batch - len({cd.key for cd in cands})
+            cands += lockstep_rollouts(self.space, self.rng, missing, c.depth, eps, self._score,
+                                       c.max_trials, stats=self.counts)
+        preds = np.asarray(self._score([cd.key for cd in cands]))
+        out, open_ = [], np.ones(len(cands), dtype=bool)
+        for _ in range(c.batch):
+            # strictly highest of the designs not yet in the batch; first wins ties
+            left = np.flatnonzero(open_)
+            best = int(left[np.argmax(preds[left])])
+            chosen = cands[best]
+            open_ &= np.array([cd.key != chosen.key for cd in cands])
+            info = {"eps": eps, "eps_sample": eps_sample, "num_samples": k,
+                    "predicted": float(preds[best]), "repeated": chosen.key in self.v_hat}
+            if c.batch > 1:
+                info["rollouts"] = len(cands)
+            out.append(Proposal(EvalRequest(chosen.key, tuple(chosen.rules), self.draw_seeds()),
+                                info, chosen.path))
+        return out
 
     def scalar_reward(self, outcome: EvalOutcome) -> float:
         return float(self.weight @ outcome.vector(self.config.invalid_reward))
 
-    def observe(self, episode, proposal, outcome) -> dict:
-        reward = self.scalar_reward(outcome)
-        record = {"path": proposal.path, "rules": list(proposal.request.rules), "reward": reward}
+    def observe_batch(self, episode, proposals, outcomes) -> dict:
+        slots = [{"path": p.path, "rules": list(p.request.rules), "reward": self.scalar_reward(o)}
+                 for p, o in zip(proposals, outcomes)]
+        record = slots[0] if len(slots) == 1 else {"slots": slots}
         self.replay(episode, record)
         record["loss"] = self.learn()
         return record
 
     def replay(self, episode, record) -> None:
-        reward = record["reward"]
-        for i, key in enumerate(record["path"]):
-            self.space.register(key, record["rules"][:i])
-            old = self.v_hat.get(key)
-            if old is None:
-                self.pool.append(key)
-                self.v_hat[key] = reward
-            elif reward > old:
-                self.v_hat[key] = reward
+        for slot in record.get("slots", (record,)):
+            reward = slot["reward"]
+            for i, key in enumerate(slot["path"]):
+                self.space.register(key, slot["rules"][:i])
+                old = self.v_hat.get(key)
+                if old is None:
+                    self.pool.append(key)
+                    self.v_hat[key] = reward
+                elif reward > old:
+                    self.v_hat[key] = reward
 
     def batch_loss(self, keys):
         targets = np.array([self.v_hat[k] for k in keys], dtype=np.float32)

@@ -27,6 +27,15 @@ episode record carries the evaluated key and vector instead, and :meth:`replay`
 re-drives the very same ask/decode/tell sequence with the recorded vectors in
 place of evaluations. The checkpoint holds the two RNG states and the loop's
 position, which :meth:`load_state` checks against the replayed loop.
+
+Batches. NSGA-II takes no ``--batch`` above 1 (:meth:`NSGA2Search.check` says so):
+it already works on a population, and its episodes cannot be batched into equal
+sizes. An episode is one individual that needs an evaluation, and the next
+generation is asked for only once every individual of this one has its fitness,
+so a batch of B could not run past the end of a generation, where fewer than B may
+be left, and repeats and invalid decodes (no episode) make that count unknown in
+advance. The population is the knob for how many designs a step decides on:
+``--set pop_size=N``.
 """
 
 from __future__ import annotations
@@ -99,6 +108,11 @@ class NSGA2Search(Algorithm):
 
     @classmethod
     def check(cls, config, objectives):
+        if config.batch > 1:
+            raise ConfigError(f"{cls.name} takes no batch (got {config.batch}): it evaluates a "
+                              "population one individual per episode, and a generation's "
+                              "individuals that need an evaluation do not split into equal "
+                              "batches; set the population with --set pop_size=N instead")
         super().check(config, objectives)
         m = len(objectives)
         if resolve_variant(config, m) == "nsga3" and config.pop_size < m:
