@@ -8,6 +8,7 @@ from pathlib import Path
 from .common import (UserError, add_grammar_option, add_registry_help, add_setting_options,
                      algorithms_help, combos_help, print_json)
 from .progress import ProgressBar
+from .search_cmd import add_batch_option, parse_batch
 
 
 def register(sub) -> None:
@@ -38,6 +39,7 @@ def register(sub) -> None:
     p.add_argument("--out", metavar="DIR", help="experiment directory (default exp/COMBO)")
     p.add_argument("--resume", metavar="DIR", help="continue the experiment in DIR")
     add_setting_options(p, "algorithm setting for every algorithm that has it, e.g. --set opt_iter=5")
+    add_batch_option(p, " An algorithm that takes no batch is skipped with the reason.")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     add_grammar_option(p)
     p.set_defaults(func=run_compare_cmd)
@@ -94,7 +96,8 @@ def _experiment(args):
                            workers=args.workers, grammar=args.grammar or "terrestrial",
                            planner_overrides=parse_overrides(args.planner_overrides),
                            algo_overrides=parse_overrides(args.overrides),
-                           evaluator="mock" if args.mock else "tasks")
+                           evaluator="mock" if args.mock else "tasks",
+                           batch=parse_batch(args.batch))
         return Experiment.create(Path(args.out or Path("exp") / name), spec), False
     except (ConfigError, UnknownComboError, UnknownAlgorithmError, UnknownTaskError,
             ExperimentError) as exc:
@@ -110,8 +113,9 @@ def run_compare_cmd(args) -> int:
     for algo, why in spec.skipped().items():
         print(f"moghs: note: {algo} skipped: {why}", file=sys.stderr)
     plan = spec.planned()
+    per = f" of {spec.batch} designs" if spec.batch > 1 else ""
     print(f"{exp.root}: {spec.combo} ({','.join(spec.tasks)}), {len(plan)} runs of "
-          f"{spec.episodes} episodes{' (resumed)' if resumed else ''}", file=sys.stderr)
+          f"{spec.episodes} episodes{per}{' (resumed)' if resumed else ''}", file=sys.stderr)
     bars = []
 
     def on_start(k, n, algo, seed, done):
@@ -121,7 +125,8 @@ def run_compare_cmd(args) -> int:
         if done >= spec.episodes:
             print(f"[{k + 1}/{n}] {algo} seed {seed}: complete", file=sys.stderr)
             return None
-        bar = ProgressBar(spec.episodes, done, args.quiet, desc=f"[{k + 1}/{n}] {algo} s{seed}")
+        bar = ProgressBar(spec.episodes * spec.batch, done * spec.batch, args.quiet,
+                          desc=f"[{k + 1}/{n}] {algo} s{seed}")
         bars.append(bar)
         return bar
 

@@ -34,6 +34,7 @@ def register(sub) -> None:
     add_setting_options(p, "algorithm setting, e.g. --set num_samples=8 or --set weight=0.5,0.5")
     p.add_argument("--checkpoint-every", type=int, default=1, metavar="N",
                    help="checkpoint every N episodes (default 1: exact resume)")
+    add_batch_option(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_grammar_option(p)
     p.set_defaults(func=run_search_cmd)
@@ -62,6 +63,25 @@ def register(sub) -> None:
     compact.set_defaults(func=run_compact_cmd)
 
 
+BATCH_HELP = ("designs per episode (default 1): proposed together, evaluated together (in "
+              "parallel where planner tasks leave workers free), learnt from once; the budget "
+              "is then EPISODES x B evaluations")
+
+
+def add_batch_option(p, more: str = "") -> None:
+    # read as text, so that a bad value is a one-line moghs error, not argparse's usage block
+    p.add_argument("--batch", default="1", metavar="B", help=BATCH_HELP + more)
+
+
+def parse_batch(text: str) -> int:
+    """``--batch``: a whole number (its range is checked with the settings)."""
+    try:
+        return int(text.strip())
+    except ValueError:
+        raise UserError(f"--batch: expected a whole number of designs per episode, got "
+                        f"{text!r}") from None
+
+
 def _settings_from_args(args):
     from moghs.config import parse_overrides
     from moghs.search import SearchSettings
@@ -75,7 +95,8 @@ def _settings_from_args(args):
         grammar=args.grammar or "terrestrial", preset=args.preset,
         planner_overrides=parse_overrides(args.planner_overrides),
         algo_overrides=parse_overrides(args.overrides), workers=args.workers,
-        evaluator="mock" if args.mock else "tasks", checkpoint_every=args.checkpoint_every)
+        evaluator="mock" if args.mock else "tasks", checkpoint_every=args.checkpoint_every,
+        batch=parse_batch(args.batch))
 
 
 def _validate(settings) -> None:
@@ -127,7 +148,8 @@ def _drive(store, settings, quiet: bool) -> int:
     from moghs.experiments.runs import drive
     from moghs.experiments.store import RunError
     from moghs.search import SearchError
-    bar = ProgressBar(settings.episodes, store.episodes_done(), quiet)
+    bar = ProgressBar(settings.episodes * settings.batch, store.episodes_done() * settings.batch,
+                      quiet)
     interrupted = False
     try:
         archive = drive(store, settings, bar)
@@ -146,7 +168,8 @@ def _drive(store, settings, quiet: bool) -> int:
         print(f"interrupted after {done} of {settings.episodes} episodes; continue with "
               f"`moghs resume {store.path}`", file=sys.stderr)
         return 130
-    print(f"{store.path}: {done} episodes, Pareto front of {len(archive)} designs; "
+    evals = f" ({done * settings.batch} evaluations)" if settings.batch > 1 else ""
+    print(f"{store.path}: {done} episodes{evals}, Pareto front of {len(archive)} designs; "
           f"wrote {designs.name} and {pareto.name}")
     _print_front(store.pareto_members(), settings.tasks)
     return 0
@@ -201,6 +224,7 @@ def run_show_cmd(args) -> int:
     secs = {k: float(np.sum([t.get(k, 0.0) for _, _, t in infos])) for k in ("design", "evaluate", "learn")}
     if args.json:
         print_json({"run": str(store.path), "settings": settings, "episodes_done": done,
+                    "evaluations_done": len(store.evaluations()),
                     "world_version": world, "current_world_version": current,
                     "hypervolume": hv, "seconds": secs,
                     "pareto": [{"design_key": k, "rules": r, "rewards": v} for k, r, v in members]})
@@ -216,7 +240,9 @@ def run_show_cmd(args) -> int:
         why = ""
     print(f"world      version {world}{why}")
     state = "complete" if store.is_complete() else "in progress or interrupted"
-    print(f"progress   {done} / {settings['episodes']} episodes ({state})")
+    batch = int(settings.get("batch", 1))
+    per = f", {batch} designs per episode: {len(store.evaluations())} evaluations" if batch > 1 else ""
+    print(f"progress   {done} / {settings['episodes']} episodes ({state}{per})")
     print(f"time       design {secs['design']:.1f} s, evaluation {secs['evaluate']:.1f} s, "
           f"learning {secs['learn']:.1f} s")
     print(f"front      {len(members)} designs, hypervolume {hv:.4f} (reference point: origin)")
