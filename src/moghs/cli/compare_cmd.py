@@ -39,7 +39,7 @@ def register(sub) -> None:
     p.add_argument("--out", metavar="DIR", help="experiment directory (default exp/COMBO)")
     p.add_argument("--resume", metavar="DIR", help="continue the experiment in DIR")
     add_setting_options(p, "algorithm setting for every algorithm that has it, e.g. --set opt_iter=5")
-    add_batch_option(p, " An algorithm that takes no batch is skipped with the reason.")
+    add_batch_option(p, "; an algorithm that takes no batch is skipped with the reason")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     add_grammar_option(p)
     p.set_defaults(func=run_compare_cmd)

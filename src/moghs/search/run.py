@@ -88,10 +88,6 @@ class Progress:
     last_outcome: EvalOutcome | None
     batch: int = 1  # evaluations per episode
 
-    @property
-    def total_evaluations(self) -> int:
-        return self.total * self.batch
-
 
 def restore(algo: Algorithm, recorder: Recorder, archive: ParetoArchive, invalid_reward: float) -> int:
     """Bring a fresh algorithm to the last checkpoint; returns the next episode to run."""
