@@ -1,7 +1,7 @@
 """Typed configuration: dataclasses with named presets and per-field overrides.
 
 Every tunable number lives in a dataclass field with the paper's value as
-default; presets (``paper``, ``quick``) are instances; users change single
+default; presets (``paper``, ``fast``, ``quick``, ``tiny``) are instances; users change single
 fields with ``field=value`` overrides, which are type-checked and name the
 field when wrong.
 """

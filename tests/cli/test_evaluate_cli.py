@@ -2,7 +2,7 @@
 
 In-process through ``moghs.cli.main.main(argv)`` with ``capsys``; one case runs
 ``python -m moghs`` in a subprocess to check the module entry point. Every planner run uses
-the ``quick`` preset, and task lists have at most one planner task so that no worker
+the ``tiny`` preset, and task lists have at most one planner task so that no worker
 processes are spawned.
 """
 
@@ -40,7 +40,7 @@ def run_json(capsys, *argv):
 
 
 def evaluate_json(capsys, *extra):
-    return run_json(capsys, "evaluate", *extra, "--preset", "quick", "--json")
+    return run_json(capsys, "evaluate", *extra, "--preset", "tiny", "--json")
 
 
 # --------------------------------------------------------------------------- evaluate
@@ -49,7 +49,7 @@ def evaluate_json(capsys, *extra):
 def test_evaluate_json_per_task_fields(capsys):
     info = evaluate_json(capsys, "--task", "flat,design", "--rules", SINGLE_LINK)
     assert info["rules"] == [0, 7, 6, 3]
-    assert info["seed"] == 0 and info["preset"] == "quick"
+    assert info["seed"] == 0 and info["preset"] == "tiny"
     results = info["results"]
     assert [r["task"] for r in results] == ["flat", "design"]
     for r in results:
@@ -59,13 +59,13 @@ def test_evaluate_json_per_task_fields(capsys):
         assert isinstance(r["physics_steps"], int)
     flat, design = results
     assert flat["reward"] == pytest.approx(4.0, abs=1e-6)
-    assert flat["physics_steps"] == 16 * 16  # quick: 16 control steps; zero DOF: no planning
+    assert flat["physics_steps"] == 16 * 16  # tiny: 16 control steps; zero DOF: no planning
     assert design["reward"] == 10.0 and design["physics_steps"] == 0
 
 
 def test_evaluate_table_output(capsys):
     code, out, err = run(capsys, "evaluate", "--task", "design,flat", "--rules", SINGLE_LINK,
-                         "--preset", "quick")
+                         "--preset", "tiny")
     assert code == 0, err
     lines = out.strip().splitlines()
     assert lines[0].split()[:2] == ["task", "reward"]
@@ -78,7 +78,7 @@ def test_evaluate_planned_task_reports_steps(capsys):
                          "--set", "samples=8", "--threads", "1")
     (r,) = info["results"]
     assert r["valid"] is True
-    # quick: 16 first samples, H = 4, interval 16; here 4 control steps with 8 samples
+    # tiny: 16 first samples, H = 4, interval 16; here 4 control steps with 8 samples
     assert r["physics_steps"] == 16 * 4 * 16 + 4 * (8 * 4 * 16 + 16)
 
 
@@ -93,7 +93,7 @@ def test_evaluate_seed_changes_planned_result(capsys):
 
 def test_unknown_task_exits_2_listing_names(capsys):
     code, out, err = run(capsys, "evaluate", "--task", "flat,nope", "--rules", SINGLE_LINK,
-                         "--preset", "quick")
+                         "--preset", "tiny")
     assert code == 2 and out == ""
     assert "nope" in err
     for name in ("flat", "lowpower", "wall", "jump", "spin", "design", "height"):
@@ -104,7 +104,7 @@ def test_unknown_task_exits_2_listing_names(capsys):
 @pytest.mark.parametrize("flag", ["--set", "--planner-set"])
 def test_bad_set_field_exits_2_naming_the_field(capsys, flag):
     code, out, err = run(capsys, "evaluate", "--task", "flat", "--rules", SINGLE_LINK,
-                         "--preset", "quick", flag, "samplez=3")
+                         "--preset", "tiny", flag, "samplez=3")
     assert code == 2 and "samplez" in err and "Traceback" not in err
 
 
@@ -112,7 +112,7 @@ def test_bad_set_field_exits_2_naming_the_field(capsys, flag):
                                              ("nonsense", "nonsense")])
 def test_bad_set_value_exits_2(capsys, override, field):
     code, _, err = run(capsys, "evaluate", "--task", "flat", "--rules", SINGLE_LINK,
-                       "--preset", "quick", "--set", override)
+                       "--preset", "tiny", "--set", override)
     assert code == 2 and field in err, err
 
 
@@ -125,13 +125,13 @@ def test_bad_preset_exits_2(capsys):
 
 def test_task_named_twice_exits_2(capsys):
     code, _, err = run(capsys, "evaluate", "--task", "flat,flat", "--rules", SINGLE_LINK,
-                       "--preset", "quick")
+                       "--preset", "tiny")
     assert code == 2 and "twice" in err
 
 
 def test_inapplicable_rule_exits_2(capsys):
     code, _, err = run(capsys, "evaluate", "--task", "design", "--rules", "0, 5",
-                       "--preset", "quick")
+                       "--preset", "tiny")
     assert code == 2 and "Traceback" not in err
 
 
@@ -158,7 +158,7 @@ def test_save_and_replay_several_tasks_use_per_task_files(capsys, tmp_path):
 
 
 def test_replay_missing_file_exits_2(capsys, tmp_path):
-    code, _, err = run(capsys, "evaluate", "--task", "flat", "--rules", BIPED, "--preset", "quick",
+    code, _, err = run(capsys, "evaluate", "--task", "flat", "--rules", BIPED, "--preset", "tiny",
                        "--replay", str(tmp_path / "missing.npy"))
     assert code == 2 and "missing.npy" in err
 
@@ -225,7 +225,7 @@ def assert_one_line_error(capsys, *argv, match: str) -> str:
 @pytest.mark.parametrize("seed", ["-1", str(2**63), "99999999999999999999"])
 def test_seed_out_of_range_exits_2_with_the_range(capsys, seed):
     assert_one_line_error(capsys, "evaluate", "--task", "flat", "--rules", BIPED, "--preset",
-                          "quick", "--seed", seed,
+                          "tiny", "--seed", seed,
                           match=f"--seed must be a whole number from 0 to {2**63 - 1} "
                                 f"(2**63 - 1), got {seed}")
 
@@ -325,7 +325,7 @@ def test_save_inputs_to_a_missing_folder_exits_2_before_planning(capsys, tmp_pat
     monkeypatch.setattr(moghs.tasks.evaluate, "evaluate_design", None)  # must not be reached
     target = tmp_path / "no" / "such" / "in.npy"
     assert_one_line_error(capsys, "evaluate", "--task", "flat", "--rules", BIPED, "--preset",
-                          "quick", "--save-inputs", str(target),
+                          "tiny", "--save-inputs", str(target),
                           match=f"--save-inputs: the folder {target.parent} does not exist")
 
 
@@ -333,5 +333,5 @@ def test_save_inputs_that_cannot_be_written_exits_2(capsys, tmp_path):
     target = tmp_path / "in.npy"
     target.mkdir()  # a folder where the file should go
     assert_one_line_error(capsys, "evaluate", "--task", "flat", "--rules", BIPED, "--preset",
-                          "quick", "--set", "episode_len=2", "--set", "samples=4", "--threads",
+                          "tiny", "--set", "episode_len=2", "--set", "samples=4", "--threads",
                           "1", "--save-inputs", str(target), match="cannot write the inputs")

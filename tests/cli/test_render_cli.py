@@ -1,8 +1,8 @@
-"""``moghs render``: stills, videos from saved inputs, from a quick plan, of a passive task,
+"""``moghs render``: stills, videos from saved inputs, from a tiny plan, of a passive task,
 and the one-line errors (exit 2) for what cannot be rendered.
 
 In-process through ``moghs.cli.main.main(argv)`` at small image sizes; the only planning run
-uses the ``quick`` preset. Tests that draw skip when this machine cannot render.
+uses the ``tiny`` preset. Tests that draw skip when this machine cannot render.
 """
 
 from __future__ import annotations
@@ -90,15 +90,15 @@ def test_video_from_saved_inputs(can_render, capsys, tmp_path, dof):
         assert im.size == (160, 120)
 
 
-def test_video_planned_with_the_quick_preset_and_a_still(can_render, capsys, tmp_path):
+def test_video_planned_with_the_tiny_preset_and_a_still(can_render, capsys, tmp_path):
     video, still = tmp_path / "v.gif", tmp_path / "s.png"
     code, out, err = run(capsys, "render", "--rules", FLAT, "--task", "flat", "--video", str(video),
-                         "-o", str(still), "--preset", "quick", "--seed", "1", "--fps", "15", *SMALL)
+                         "-o", str(still), "--preset", "tiny", "--seed", "1", "--fps", "15", *SMALL)
     assert code == 0, err
-    assert "planned with the quick preset, seed 1: reward" in out
+    assert "planned with the tiny preset, seed 1: reward" in out
     assert video.exists() and still.exists()
     with Image.open(video) as im:
-        assert im.n_frames == 1 + 16 * 16 // 16  # quick: 16 control steps; 15 fps = every 16 steps
+        assert im.n_frames == 1 + 16 * 16 // 16  # tiny: 16 control steps; 15 fps = every 16 steps
 
 
 def test_video_of_a_passive_task(can_render, capsys, tmp_path):
@@ -148,7 +148,7 @@ def test_errors_needing_the_design(can_render, capsys, tmp_path, dof):
 def test_seed_out_of_range_exits_2(capsys, tmp_path):
     for seed in ("-1", "99999999999999999999"):
         assert_user_error(capsys, "render", "--rules", FLAT, "--video", str(tmp_path / "v.gif"),
-                          "--preset", "quick", "--seed", seed, match="--seed must be a whole number")
+                          "--preset", "tiny", "--seed", seed, match="--seed must be a whole number")
     assert not list(tmp_path.iterdir())
 
 

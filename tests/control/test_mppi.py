@@ -245,7 +245,7 @@ def test_default_threads():
 def test_zero_dof_robot_scores_four_per_step(single_link):
     world, fn = task_world("flat", single_link)
     assert world.dof == 0
-    cfg = planner_preset("quick")
+    cfg = planner_preset("tiny")
     ep = plan_episode(world, fn, cfg, cfg.horizon, seed=0)
     assert ep.valid
     assert len(ep.rewards) == cfg.episode_len * cfg.interval

@@ -234,7 +234,7 @@ def test_physics_steps_of_the_paper_planner():
     assert physics_steps_per_evaluation(paper, 32) == 4_458_496
     every4 = planner_preset("paper", {"replan": "4"})
     assert physics_steps_per_evaluation(every4, 16) == 512 * 256 + 32 * 64 * 256 + 128 * 16
-    assert physics_steps_per_evaluation(planner_preset("quick")) == (16 * 64 + 16 * 16 * 64
+    assert physics_steps_per_evaluation(planner_preset("tiny")) == (16 * 64 + 16 * 16 * 64
                                                                       + 16 * 16)
     with pytest.raises(ConfigError, match="horizon"):
         physics_steps_per_evaluation(paper)  # the paper's horizon is the task's

@@ -36,7 +36,7 @@ def test_wrong_types_in_python_are_errors_naming_the_field(field, value):
 
 
 def test_good_values_are_kept():
-    cfg = planner_preset("quick", {"kappa": "2.5", "history_std": "0", "warm_start_std": "0.5",
+    cfg = planner_preset("tiny", {"kappa": "2.5", "history_std": "0", "warm_start_std": "0.5",
                                    "gamma": "1", "horizon": "none", "threads": "1"})
     assert (cfg.kappa, cfg.history_std, cfg.warm_start_std, cfg.gamma) == (2.5, 0.0, 0.5, 1.0)
     assert cfg.horizon is None and cfg.threads == 1
@@ -47,7 +47,7 @@ def test_good_values_are_kept():
 def test_threads_above_the_cores_are_lowered_with_a_warning(monkeypatch):
     monkeypatch.setattr(os, "cpu_count", lambda: 2)
     with pytest.warns(ParallelismWarning, match="threads"):
-        cfg = with_overrides(PRESETS["quick"], {"threads": "100000"})
+        cfg = with_overrides(PRESETS["tiny"], {"threads": "100000"})
     assert cfg.threads == 2
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -63,13 +63,27 @@ def test_the_presets_are_the_original_planners():
                                   episode_len=128, kappa=1.0, gamma=0.99, history_std=0.05,
                                   warm_start_std=0.25, threads=0, sampler="mppi", elites=None,
                                   knots=0, interpolation=None, replan=1)
-    assert PRESETS["quick"] == dataclasses.replace(paper, first_samples=16, samples=16,
-                                                   horizon=4, episode_len=16)
-    assert set(PRESETS) == {"paper", "quick"}
+    assert PRESETS["tiny"] == dataclasses.replace(paper, first_samples=16, samples=16,
+                                                  horizon=4, episode_len=16)
+    # fast and quick: the original's MPPI with fewer samples (the frontier's choice)
+    assert PRESETS["fast"] == dataclasses.replace(paper, first_samples=32, samples=8)
+    assert PRESETS["quick"] == dataclasses.replace(paper, first_samples=16, samples=4)
+    assert set(PRESETS) == {"paper", "fast", "quick", "tiny"}
+
+
+def test_fast_and_quick_fit_their_budgets():
+    """fast: at most 1/8 of paper's physics steps on every task; quick: half of fast."""
+    from moghs.control.config import physics_steps_per_evaluation
+    for h in (16, 32):  # the flat-type tasks and the wall tasks
+        paper = physics_steps_per_evaluation(PRESETS["paper"], h)
+        assert physics_steps_per_evaluation(PRESETS["fast"], h) <= paper / 8
+        assert physics_steps_per_evaluation(PRESETS["quick"], h) <= paper / 16
+    assert physics_steps_per_evaluation(PRESETS["fast"], 16) == 272_384
+    assert physics_steps_per_evaluation(PRESETS["quick"], 16) == 137_216
 
 
 def test_options_from_strings():
-    cfg = planner_preset("quick", {"sampler": "cem", "elites": "4", "knots": "3",
+    cfg = planner_preset("tiny", {"sampler": "cem", "elites": "4", "knots": "3",
                                    "interpolation": "cubic", "replan": "2"})
     assert (cfg.sampler, cfg.elites, cfg.knots, cfg.interpolation, cfg.replan) == \
         ("cem", 4, 3, "cubic", 2)
@@ -89,13 +103,13 @@ def test_options_from_strings():
     ({"knots": "-1"}, ["knots"]), ({"knots": "two"}, ["knots"]),
     ({"knots": "3"}, ["interpolation", "knots"]),  # knots need an interpolation
     ({"knots": "3", "interpolation": "quadratic"}, ["interpolation"]),
-    ({"knots": "5", "interpolation": "zero"}, ["knots", "horizon"]),  # quick's horizon is 4
+    ({"knots": "5", "interpolation": "zero"}, ["knots", "horizon"]),  # tiny's horizon is 4
     ({"replan": "0"}, ["replan"]), ({"replan": "-1"}, ["replan"]),
     ({"replan": "5"}, ["replan", "horizon"]),
 ])
 def test_bad_option_values_are_errors_naming_the_fields(overrides, fields):
     with pytest.raises(ConfigError) as err:
-        planner_preset("quick", overrides)
+        planner_preset("tiny", overrides)
     for field in fields:
         assert f"field '{field}'" in str(err.value), (field, str(err.value))
 
@@ -111,7 +125,7 @@ def test_bad_option_values_are_errors_naming_the_fields(overrides, fields):
 ])
 def test_options_that_would_be_ignored_are_errors_naming_both_fields(overrides, fields):
     with pytest.raises(ConfigError) as err:
-        planner_preset("quick", overrides)
+        planner_preset("tiny", overrides)
     for field in fields:
         assert f"field '{field}'" in str(err.value), (field, str(err.value))
 

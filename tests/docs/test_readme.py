@@ -36,7 +36,7 @@ def test_custom_task_example_registers_and_evaluates():
     try:
         exec(compile(block, "README.md", "exec"), {})
         assert "crawl" in TASKS
-        (result,) = evaluate_design([0, 7, 6, 3], ["crawl"], planner=planner_preset("quick"),
+        (result,) = evaluate_design([0, 7, 6, 3], ["crawl"], planner=planner_preset("tiny"),
                                     threads=1)
         assert result.valid and result.reward is not None
         # a motionless single link: no forward speed, root at rest height

@@ -2,7 +2,7 @@
 report (built once per test session and reused), a tiny mock experiment, and a small
 HTML reader for the report pages.
 
-The real run is MOGHS on flat,design with the quick planner preset, 4 episodes and one
+The real run is MOGHS on flat,design with the tiny planner preset, 4 episodes and one
 Adam step per episode: a few seconds of planning, a front of a few designs.
 """
 
@@ -35,11 +35,11 @@ def rendering_or_skip() -> str:
 def real_run_settings():
     from moghs.search import SearchSettings
     return SearchSettings(algo="moghs", tasks=["flat", "design"], episodes=RUN_EPISODES, seed=0,
-                          preset="quick", algo_overrides=dict(TINY), workers=1)
+                          preset="tiny", algo_overrides=dict(TINY), workers=1)
 
 
 def tiny_real_run(tmp_path_factory) -> Path:
-    """A finished 4-episode MOGHS run on flat,design (quick planner), made once per session."""
+    """A finished 4-episode MOGHS run on flat,design (tiny planner), made once per session."""
     if "run" not in _cache:
         from moghs.experiments.runs import drive, open_or_create
         path = tmp_path_factory.mktemp("report-run") / "run"

@@ -507,7 +507,7 @@ def _settings(**changes) -> SearchSettings:
     ({"seed": 1}, "seed"),
     ({"algo": "random", "algo_overrides": {}}, "algo"),
     ({"tasks": ["mock_b", "mock_a"]}, "tasks"),
-    ({"preset": "quick"}, "preset"),
+    ({"preset": "tiny"}, "preset"),
     ({"planner_overrides": {"samples": 8}}, "planner_overrides"),
     ({"evaluator": "tasks", "tasks": ["design", "height"]}, "evaluator"),
     ({"algo_overrides": {"opt_iter": 2, "torch_threads": 1}}, "algo_overrides"),

@@ -1,6 +1,6 @@
 """``write_report`` and ``moghs report``: the static HTML report of a run or an experiment.
 
-A tiny real run (flat,design, quick planner, 4 episodes) and its report are built once
+A tiny real run (flat,design, tiny planner, 4 episodes) and its report are built once
 (report_fixtures); the page must reference only files inside its directory, its images must
 be real pictures, every card must show the design's rules and stored rewards, and the
 re-planned motion must score what the run recorded.

@@ -1,4 +1,4 @@
-"""The real evaluator in a search: design, height and one planner task (``quick`` preset).
+"""The real evaluator in a search: design, height and one planner task (``tiny`` preset).
 
 A search scores a design by the same code path as ``moghs evaluate``
 (``moghs.tasks.evaluate_design``), so each stored evaluation must be reproduced
@@ -19,7 +19,7 @@ TASKS = ["design", "height", "flat"]
 
 
 def test_a_search_with_the_real_evaluator_scores_as_evaluate_does():
-    settings = SearchSettings(algo="random", tasks=TASKS, episodes=3, seed=4, preset="quick",
+    settings = SearchSettings(algo="random", tasks=TASKS, episodes=3, seed=4, preset="tiny",
                               workers=1)
     settings.validate()
     algo, evaluator = build(settings)
@@ -36,7 +36,7 @@ def test_a_search_with_the_real_evaluator_scores_as_evaluate_does():
         assert all(math.isfinite(r) for r in ev.outcome.rewards)
         assert ev.outcome.physics_steps > 0  # the planner and the passive episode ran
         again = evaluate_design(list(ev.rules), TASKS, grammar, seed=list(ev.seeds),
-                                planner=planner_preset("quick"), threads=1)
+                                planner=planner_preset("tiny"), threads=1)
         assert [r.reward for r in again] == ev.outcome.rewards
         links = build_normalized_robot(grammar.derive(list(ev.rules))).links
         assert ev.outcome.rewards[0] == 10.0 / len(links)
@@ -45,11 +45,11 @@ def test_a_search_with_the_real_evaluator_scores_as_evaluate_does():
 def test_a_batch_scored_together_scores_as_evaluate_does():
     """``--batch 2``: the two designs' planner tasks share the worker pool at once (a thread
     per design), and each outcome is still exactly ``moghs evaluate``'s."""
-    settings = SearchSettings(algo="random", tasks=TASKS, episodes=1, seed=4, preset="quick",
+    settings = SearchSettings(algo="random", tasks=TASKS, episodes=1, seed=4, preset="tiny",
                               workers=2, batch=2)
     settings.validate()
     algo, evaluator = build(settings)
-    assert evaluator._pool.workers == 2  # two planner tasks of two designs on two workers
+    assert evaluator.executor.workers == 2  # two planner tasks of two designs on two workers
     recorder = MemoryRecorder()
     heard = []
     many = evaluator.evaluate_many
@@ -72,5 +72,5 @@ def test_a_batch_scored_together_scores_as_evaluate_does():
     for ev in evaluations:
         assert ev.outcome.valid, ev.outcome.reasons
         again = evaluate_design(list(ev.rules), TASKS, grammar, seed=list(ev.seeds),
-                                planner=planner_preset("quick"), threads=1)
+                                planner=planner_preset("tiny"), threads=1)
         assert [r.reward for r in again] == ev.outcome.rewards

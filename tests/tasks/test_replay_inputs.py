@@ -15,7 +15,7 @@ from moghs.grammar import DesignTooLargeError
 from moghs.tasks.evaluate import InputsError, check_inputs, evaluate_design, open_inputs
 
 BIPED = [0, 7, 6, 2, 17, 8, 5]  # 2 joints
-QUICK = planner_preset("quick")  # episode_len 16
+QUICK = planner_preset("tiny")  # episode_len 16
 
 
 def evaluate(inputs, rules=BIPED, tasks=("flat",), **kw):

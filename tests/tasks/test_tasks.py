@@ -46,7 +46,7 @@ ROBOGRAMMAR_TERRAINS = ["flat", "ridged", "gap", "stepped", "wall", "frozen", "h
                         "new_stepped4", "new_wall"]
 FLAT_W = dict(w_dir=(-2.0, 0.0, 0.0), w_up=(0.0, 2.0, 0.0), w_vel=(2.0, 0.0, 0.0))
 SPAWN_QUAT = (0.0, 0.0, 1.0, 0.0)
-QUICK = planner_preset("quick")
+QUICK = planner_preset("tiny")
 
 
 @pytest.fixture(autouse=True)

@@ -8,7 +8,7 @@ from pathlib import Path
 from .common import (UserError, add_grammar_option, add_registry_help, add_setting_options,
                      algorithms_help, combos_help, print_json)
 from .progress import ProgressBar
-from .search_cmd import add_batch_option, parse_batch
+from .search_cmd import add_batch_option, add_executor_options, executor_from_args, parse_batch
 
 
 def register(sub) -> None:
@@ -33,13 +33,14 @@ def register(sub) -> None:
     p.add_argument("--seeds", default="3", metavar="N|S,S",
                    help="a count N (seeds 0..N-1, default 3) or a list of seeds")
     p.add_argument("--episodes", type=int, default=2000, help="budget per run (default 2000)")
-    p.add_argument("--preset", default="paper", help="planner preset: paper (default) or quick")
+    p.add_argument("--preset", default="paper", help="planner preset: paper (default, the original's MPPI), fast (1/8 of its physics), quick (demos) or tiny (smoke tests)")
     p.add_argument("--workers", type=int, default=0,
                    help="cores for each run's evaluations (default: all)")
     p.add_argument("--out", metavar="DIR", help="experiment directory (default exp/COMBO)")
     p.add_argument("--resume", metavar="DIR", help="continue the experiment in DIR")
     add_setting_options(p, "algorithm setting for every algorithm that has it, e.g. --set opt_iter=5")
     add_batch_option(p, "; an algorithm that takes no batch is skipped with the reason")
+    add_executor_options(p, "; on a cluster every run goes at once, from this process")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     add_grammar_option(p)
     p.set_defaults(func=run_compare_cmd)
@@ -105,11 +106,21 @@ def _experiment(args):
 
 
 def run_compare_cmd(args) -> int:
+    executor = executor_from_args(args)  # joins a cluster before the experiment is written
+    try:
+        return _compare(args, executor)
+    finally:
+        if executor is not None:
+            executor.close()
+
+
+def _compare(args, executor) -> int:
     from moghs.experiments.compare import compute_metrics, table_markdown, write_results
     from moghs.experiments.store import RunError
     from moghs.search import SearchError
     exp, resumed = _experiment(args)
     spec = exp.spec
+    together = executor is not None  # on a cluster: every run at once, a bar each
     for algo, why in spec.skipped().items():
         print(f"moghs: note: {algo} skipped: {why}", file=sys.stderr)
     plan = spec.planned()
@@ -119,25 +130,27 @@ def run_compare_cmd(args) -> int:
     bars = []
 
     def on_start(k, n, algo, seed, done):
-        for b in bars:
-            b.close()
-        bars.clear()
+        if not together:
+            for b in bars:
+                b.close()
+            bars.clear()
         if done >= spec.episodes:
             print(f"[{k + 1}/{n}] {algo} seed {seed}: complete", file=sys.stderr)
             return None
         bar = ProgressBar(spec.episodes * spec.batch, done * spec.batch, args.quiet,
-                          desc=f"[{k + 1}/{n}] {algo} s{seed}")
+                          desc=f"[{k + 1}/{n}] {algo} s{seed}", position=k if together else None)
         bars.append(bar)
         return bar
 
     def on_wait(algo, seed, path):
-        for b in bars:
-            b.close()
-        bars.clear()
+        if not together:
+            for b in bars:
+                b.close()
+            bars.clear()
         print(f"waiting for {path}: another process is running it", file=sys.stderr)
 
     try:
-        exp.run(on_start, on_wait)
+        exp.run(on_start, on_wait, executor)
     except KeyboardInterrupt:
         for b in bars:
             b.close()

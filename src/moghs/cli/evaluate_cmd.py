@@ -32,7 +32,7 @@ def register(sub) -> None:
     add_size_options(p)
     add_grammar_option(p)
     p.add_argument("--seed", type=int, default=0, help="planner seed, 0 to 2**63 - 1 (default 0)")
-    p.add_argument("--preset", default="paper", help="planner preset: paper (default) or quick")
+    p.add_argument("--preset", default="paper", help="planner preset: paper (default, the original's MPPI), fast (1/8 of its physics), quick (demos) or tiny (smoke tests)")
     p.add_argument("--set", "--planner-set", dest="overrides", action="append",
                    metavar="FIELD=VALUE",
                    help="override one planner setting, e.g. --set samples=32 (repeatable; "

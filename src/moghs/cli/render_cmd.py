@@ -41,7 +41,7 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0,
                    help="planner seed when planning, 0 to 2**63 - 1 (default 0)")
     p.add_argument("--preset", default="paper",
-                   help="planner preset when planning: paper (default, minutes) or quick")
+                   help="planner preset when planning: paper (default, minutes), fast, quick or tiny")
     p.add_argument("--width", type=int, default=640, help="image width in pixels (default 640)")
     p.add_argument("--height", type=int, default=480, help="image height in pixels (default 480)")
     p.add_argument("--fps", type=int, default=30,
@@ -106,7 +106,7 @@ def _inputs(args, task, robot, pre, world, planner, replay):
         steps = getattr(task.config, "steps", planner.episode_len * planner.interval)
         n = max(1, steps // planner.interval)
         return np.zeros((n, world.dof)), "passive episode (joint targets 0)"
-    if args.preset != "quick":
+    if args.preset not in ("quick", "tiny"):
         print(f"moghs: planning {task.name} with the {args.preset} preset (this takes a while; "
               "--preset quick for a preview)", file=sys.stderr)
     result = task.evaluate(robot, pre, args.seed, planner)

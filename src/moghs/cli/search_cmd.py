@@ -27,7 +27,7 @@ def register(sub) -> None:
                    help="the objectives, e.g. flat,design (see `moghs tasks`)")
     p.add_argument("--episodes", type=int, default=2000, help="evaluation budget (default 2000)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--preset", default="paper", help="planner preset: paper (default) or quick")
+    p.add_argument("--preset", default="paper", help="planner preset: paper (default, the original's MPPI), fast (1/8 of its physics), quick (demos) or tiny (smoke tests)")
     p.add_argument("--workers", type=int, default=0,
                    help="cores for evaluations (default: all); planner tasks run in parallel")
     p.add_argument("--out", metavar="DIR", help="run directory (default runs/ALGO-TASKS-sSEED-TIME)")
@@ -35,6 +35,7 @@ def register(sub) -> None:
     p.add_argument("--checkpoint-every", type=int, default=1, metavar="N",
                    help="checkpoint every N episodes (default 1: exact resume)")
     add_batch_option(p)
+    add_executor_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_grammar_option(p)
     p.set_defaults(func=run_search_cmd)
@@ -43,6 +44,7 @@ def register(sub) -> None:
                        description="Continue a search run from its last checkpoint. Completed "
                                    "evaluations are reused, never repeated.")
     r.add_argument("run", metavar="RUN", help="the run directory")
+    add_executor_options(r, " (a run can be continued on another executor than it started on)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=run_resume_cmd)
 
@@ -80,6 +82,35 @@ def parse_batch(text: str) -> int:
     except ValueError:
         raise UserError(f"--batch: expected a whole number of designs per episode, got "
                         f"{text!r}") from None
+
+
+def add_executor_options(p, more: str = "") -> None:
+    p.add_argument("--executor", default="local", metavar="local|ray",
+                   help="where evaluations run: local (default), worker processes on this "
+                        "machine; ray, the nodes of a running Ray cluster, each planner task "
+                        "a Ray task (needs pip install 'moghs[ray]')" + more)
+    # None: not given (Ray's auto), so that an address given to the local executor is refused
+    p.add_argument("--ray-address", default=None, metavar="ADDR",
+                   help="with --executor ray: the cluster's head, HOST:PORT (e.g. "
+                        "127.0.0.1:6379), or auto (default): the cluster this machine is a "
+                        "node of")
+
+
+def executor_from_args(args):
+    """None for this machine (the evaluator keeps its own worker pool), or the Ray executor
+    joined to its cluster (a missing Ray or cluster is a one-line error, before any work)."""
+    from moghs.config import ConfigError
+    from moghs.search.executors import ExecutorConfig, make_executor
+    try:
+        config = ExecutorConfig(kind=args.executor, ray_address=args.ray_address or "auto")
+    except ConfigError as exc:
+        raise UserError(f"--executor: {exc}") from None
+    if config.kind == "local":
+        if args.ray_address is not None:
+            raise UserError("--ray-address is for --executor ray; the local executor runs "
+                            "on this machine")
+        return None
+    return make_executor(config)
 
 
 def _settings_from_args(args):
@@ -120,11 +151,16 @@ def run_search_cmd(args) -> int:
     _validate(settings)
     out = Path(args.out) if args.out else Path("runs") / (
         f"{settings.algo}-{'-'.join(settings.tasks)}-s{settings.seed}-{time.strftime('%Y%m%d-%H%M%S')}")
+    executor = executor_from_args(args)  # joins a cluster, before the run directory exists
     try:
-        store = RunStore.create(out, settings.to_json())
-    except RunError as exc:
-        raise UserError(str(exc)) from None
-    return _drive(store, settings, args.quiet)
+        try:
+            store = RunStore.create(out, settings.to_json())
+        except RunError as exc:
+            raise UserError(str(exc)) from None
+        return _drive(store, settings, args.quiet, executor)
+    finally:
+        if executor is not None:
+            executor.close()
 
 
 def run_resume_cmd(args) -> int:
@@ -141,10 +177,15 @@ def run_resume_cmd(args) -> int:
     if done >= settings.episodes:
         print(f"{args.run}: the run is complete ({done} of {settings.episodes} episodes)")
         return 0
-    return _drive(store, settings, args.quiet)
+    executor = executor_from_args(args)
+    try:
+        return _drive(store, settings, args.quiet, executor)
+    finally:
+        if executor is not None:
+            executor.close()
 
 
-def _drive(store, settings, quiet: bool) -> int:
+def _drive(store, settings, quiet: bool, executor=None) -> int:
     from moghs.experiments.runs import drive
     from moghs.experiments.store import RunError
     from moghs.search import SearchError
@@ -152,7 +193,7 @@ def _drive(store, settings, quiet: bool) -> int:
                       quiet)
     interrupted = False
     try:
-        archive = drive(store, settings, bar)
+        archive = drive(store, settings, bar, executor)
     except KeyboardInterrupt:
         interrupted = True
         archive = None

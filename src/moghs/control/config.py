@@ -1,4 +1,4 @@
-"""Planner settings, with the ``paper`` and ``quick`` presets."""
+"""Planner settings, with the ``paper``, ``fast``, ``quick`` and ``tiny`` presets."""
 
 from __future__ import annotations
 
@@ -218,7 +218,19 @@ def _choice(name: str, value, choices: tuple[str, ...]) -> None:
 PRESETS: dict[str, PlannerConfig] = {
     "paper": PlannerConfig(),
     # A small planner for demos and CI: same algorithm, a fraction of the compute.
-    "quick": PlannerConfig(first_samples=16, samples=16, horizon=4, episode_len=16),
+    # Chosen from benchmarks/planner_frontier.py (results/planner-frontier/, world version 2):
+    # at a fixed budget of physics steps, few samples updated at every control step beat
+    # more samples updated every few steps, a shorter horizon, predictive sampling, CEM
+    # and cubic-spline knots.
+    # fast: the best of the frontier at <= 1/8 of paper's physics steps (272,384 per
+    # evaluation at horizon 16), for searches with planner objectives.
+    "fast": PlannerConfig(first_samples=32, samples=8),
+    # quick: for demos and CI; a full episode, 137,216 steps, and the README Flat design
+    # walks (2.2-4.8 m over seeds 0-2).
+    "quick": PlannerConfig(first_samples=16, samples=4),
+    # tiny: a smoke test of the whole pipeline (16 control steps, horizon 4, 17,664 steps);
+    # robots barely move. What `quick` was up to world version 1.
+    "tiny": PlannerConfig(first_samples=16, samples=16, horizon=4, episode_len=16),
 }
 
 
