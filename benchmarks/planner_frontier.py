@@ -81,7 +81,8 @@ INVALID_REWARD = -2.0  # SearchConfig.invalid_reward: what the search scores an 
 GRID: list[tuple[str, dict]] = [
     ("paper", {}),
     ("mppi-s16-r2", dict(first_samples=32, samples=16, replan=2)),
-    ("mppi-s8-r1", dict(first_samples=32, samples=8)),
+    ("mppi-s8-r1", dict(first_samples=32, samples=8)),  # the fast preset
+    ("mppi-s4-r1", dict(first_samples=16, samples=4)),  # the quick preset
     ("mppi-s32-r4", dict(first_samples=32, samples=32, replan=4)),
     ("ps-s16-r2", dict(sampler="ps", first_samples=32, samples=16, replan=2)),
     ("cem-s16-e4-r2", dict(sampler="cem", elites=4, first_samples=32, samples=16, replan=2)),
@@ -90,6 +91,8 @@ GRID: list[tuple[str, dict]] = [
     ("mppi-s16-r4", dict(first_samples=32, samples=16, replan=4)),
     ("mppi-s16-h0.5-r2", dict(first_samples=32, samples=16, horizon_scale=0.5, replan=2)),
     ("mppi-s8-h0.5-r4", dict(first_samples=16, samples=8, horizon_scale=0.5, replan=4)),
+    ("mppi-s16-h0.5-r1", dict(first_samples=32, samples=16, horizon_scale=0.5)),
+    ("mppi-s8-h0.5-r1", dict(first_samples=16, samples=8, horizon_scale=0.5)),
 ]
 
 FIELDS = ["config", "design", "task", "seed", "reward", "valid", "reason", "physics_steps",
