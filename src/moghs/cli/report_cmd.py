@@ -35,7 +35,7 @@ def register(sub) -> None:
         description="Run a small MOGHS search on the default grammar (flat,design, quick planner "
                     "preset), write its HTML report and print where to open it. Running it again "
                     "continues or reuses the same run.")
-    d.add_argument("--episodes", type=int, default=100, help="search budget (default 100)")
+    d.add_argument("--episodes", type=int, default=60, help="search budget (default 60)")
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--out", metavar="DIR", default="runs/demo", help="run directory (default runs/demo)")
     d.add_argument("--report", metavar="DIR", default="report/demo",
