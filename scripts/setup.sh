@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Create .venv in the repository and install moghs into it (editable).
 #   scripts/setup.sh         the tool (plus headless OpenGL for renders, where missing)
-#   scripts/setup.sh --dev   the tool plus what the tests need (incl. Debian's chromium)
+#   scripts/setup.sh --dev   the tool plus what the tests need (incl. Debian's chromium, and
+#                            Ray for the cluster executor's tests: the `ray` extra)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
@@ -47,7 +48,7 @@ fi
 
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 extras=""
-[ -n "$dev" ] && extras="[dev]"
+[ -n "$dev" ] && extras="[dev,ray]"
 .venv/bin/python -m pip install --quiet --disable-pip-version-check --upgrade pip
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -e ".${extras}"
 echo "setup: moghs installed in .venv ($(.venv/bin/moghs --help >/dev/null && echo ok))"

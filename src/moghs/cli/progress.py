@@ -12,10 +12,12 @@ class ProgressBar:
     ``progress()``: ε for GHS and MOGHS, the generation for NSGA-II), evaluations per
     minute, front size, HV. ``total`` and ``initial`` count evaluations."""
 
-    def __init__(self, total: int, initial: int, quiet: bool, desc: str | None = None):
+    def __init__(self, total: int, initial: int, quiet: bool, desc: str | None = None,
+                 position: int | None = None):
         from tqdm import tqdm
+        # position: the bar's line where several runs progress at once (compare on a cluster)
         self.bar = tqdm(total=total, initial=initial, unit="eval", desc=desc, disable=quiet,
-                        dynamic_ncols=True, file=sys.stderr)
+                        dynamic_ncols=True, file=sys.stderr, position=position)
         self.started = time.perf_counter()
         self.first = initial
         self.last_hv_at = -1

@@ -96,11 +96,10 @@ def add_executor_options(p, more: str = "") -> None:
                         "node of")
 
 
-def executor_from_args(args):
-    """None for this machine (the evaluator keeps its own worker pool), or the Ray executor
-    joined to its cluster (a missing Ray or cluster is a one-line error, before any work)."""
+def executor_config(args):
+    """The checked ``--executor`` options: None for this machine, else the config to join."""
     from moghs.config import ConfigError
-    from moghs.search.executors import ExecutorConfig, make_executor
+    from moghs.search.executors import ExecutorConfig
     try:
         config = ExecutorConfig(kind=args.executor, ray_address=args.ray_address or "auto")
     except ConfigError as exc:
@@ -110,7 +109,15 @@ def executor_from_args(args):
             raise UserError("--ray-address is for --executor ray; the local executor runs "
                             "on this machine")
         return None
-    return make_executor(config)
+    return config
+
+
+def executor_from_args(args):
+    """None for this machine (the evaluator keeps its own worker pool), or the Ray executor
+    joined to its cluster (a missing Ray or cluster is a one-line error, before any work)."""
+    from moghs.search.executors import make_executor
+    config = executor_config(args)
+    return None if config is None else make_executor(config)
 
 
 def _settings_from_args(args):
@@ -173,6 +180,7 @@ def run_resume_cmd(args) -> int:
         raise UserError(str(exc) if isinstance(exc, RunError) else
                         f"{args.run}: the run's settings are not readable by this version ({exc})") from None
     _validate(settings)
+    executor_config(args)  # bad options fail even where nothing is left to run
     done = store.episodes_done()
     if done >= settings.episodes:
         print(f"{args.run}: the run is complete ({done} of {settings.episodes} episodes)")

@@ -161,13 +161,17 @@ class Experiment:
         return out
 
     def run(self, on_start: Callable[[int, int, str, int, int], Callable | None] | None = None,
-            on_wait: Callable[[str, int, str], None] | None = None) -> None:
+            on_wait: Callable[[str, int, str], None] | None = None, executor=None) -> None:
         """Run or continue every planned run in turn; finished runs are skipped.
 
         ``on_start(k, n, algo, seed, done)`` is called before each run and may
         return a progress callback for it. Runs that another process holds are
         skipped at first and waited for at the end (``on_wait`` says which).
+        On a cluster's ``executor`` (:mod:`moghs.search.executors`) every run goes at
+        once instead (:meth:`run_together`).
         """
+        if executor is not None and executor.kind != "local":
+            return self.run_together(executor, on_start, on_wait)
         plan = self.spec.planned()
         busy = []
         for k, (algo, seed) in enumerate(plan):
@@ -180,7 +184,53 @@ class Experiment:
                 on_wait(algo, seed, str(self.run_dir(algo, seed)))
             self._run_one(k, len(plan), algo, seed, on_start, wait=True)
 
-    def _run_one(self, k, n, algo, seed, on_start, wait: bool) -> bool:
+    def run_together(self, executor, on_start=None, on_wait=None) -> None:
+        """Every planned run at once from this process, a thread each, all of them sending
+        their evaluations to one cluster: one run's batch alone seldom fills a cluster, and
+        while one run proposes or learns the others' work keeps the nodes busy. The runs
+        take turns at the driver's own work (:class:`moghs.search.executors.Turns`), so each
+        is exactly the run it would be alone. A run another process holds is waited for in
+        its thread. The first error, or an interrupt, stops them all (each resumable).
+        """
+        import threading
+
+        from moghs.search.executors import Turns
+        plan = self.spec.planned()
+        errors: list[BaseException] = []
+
+        def one(k, algo, seed):
+            try:
+                if not self._run_one(k, len(plan), algo, seed, on_start, False, executor):
+                    if on_wait is not None:
+                        on_wait(algo, seed, str(self.run_dir(algo, seed)))
+                    self._run_one(k, len(plan), algo, seed, on_start, True, executor)
+            except BaseException as exc:  # noqa: BLE001 - handed to the main thread
+                errors.append(exc)
+                executor.interrupt()  # the others stop at their next wait
+
+        executor.turns = Turns()
+        workers = [threading.Thread(target=one, args=(k, a, s), name=f"{a}-s{s}", daemon=True)
+                   for k, (a, s) in enumerate(plan)]
+        try:
+            for w in workers:
+                w.start()
+            for w in workers:
+                while w.is_alive():  # a join with a timeout, so that Ctrl-C reaches us
+                    w.join(0.5)
+        except KeyboardInterrupt:
+            executor.interrupt()
+            for w in workers:
+                w.join()
+            raise
+        finally:
+            executor.turns = None
+        first = next((e for e in errors if not isinstance(e, KeyboardInterrupt)), None)
+        if first is not None:
+            raise first
+        if errors:
+            raise errors[0]
+
+    def _run_one(self, k, n, algo, seed, on_start, wait: bool, executor=None) -> bool:
         """Drive one run to its budget; False if another process holds it (and not ``wait``)."""
         settings = self.spec.settings(algo, seed)
         store = open_or_create(self.run_dir(algo, seed), settings)
@@ -192,7 +242,7 @@ class Experiment:
             done = store.episodes_done()
             progress = on_start(k, n, algo, seed, done) if on_start else None
             if done < settings.episodes:
-                drive(store, settings, progress)
+                drive(store, settings, progress, executor)
             return True
         finally:
             store.close()

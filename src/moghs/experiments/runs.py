@@ -63,16 +63,27 @@ def open_or_create(path: str | Path, settings: SearchSettings) -> RunStore:
     return store
 
 
-def drive(store: RunStore, settings: SearchSettings,
-          on_progress: Callable | None = None) -> ParetoArchive:
+def drive(store: RunStore, settings: SearchSettings, on_progress: Callable | None = None,
+          executor=None) -> ParetoArchive:
     """Run or continue the search to its budget, then export designs.csv and pareto.csv.
 
-    A KeyboardInterrupt propagates after the exports, so what was done is on disk.
-    Raises :class:`RunBusyError` when another process is driving the run.
+    ``executor`` (:mod:`moghs.search.executors`, owned by the caller): where the
+    evaluations run, this machine's worker processes when None; the run's directory names
+    its work there. A KeyboardInterrupt propagates after the exports, so what was done is
+    on disk. Raises :class:`RunBusyError` when another process is driving the run.
     """
     store.lock()
     check_world_version(store, settings)
-    algo, evaluator = build(settings)
+    if executor is None:
+        return _drive(store, settings, on_progress, None)
+    # where runs share this process (compare on a cluster), the run's turn at the driver
+    # covers building its algorithm too, as that seeds torch's generator
+    with executor.driving(getattr(settings.algorithm_config(), "torch_threads", 0)):
+        return _drive(store, settings, on_progress, executor)
+
+
+def _drive(store, settings, on_progress, executor) -> ParetoArchive:
+    algo, evaluator = build(settings, executor, run=str(store.path))
     try:
         archive = run_search(algo, evaluator, store, checkpoint_every=settings.checkpoint_every,
                              on_progress=on_progress)

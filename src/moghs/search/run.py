@@ -28,6 +28,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
+import inspect
 import json
 import time
 from typing import Callable, Iterable, Protocol
@@ -163,13 +164,24 @@ def _evaluate(episode, proposals, evaluator, recorder) -> tuple[list[EvalOutcome
     # an evaluator that only has evaluate() gets the protocol's in-order evaluate_many
     many = getattr(evaluator, "evaluate_many", None) or functools.partial(
         Evaluator.evaluate_many, evaluator)
-    fresh = many([proposals[s].request for s in missing], commit)
+    requests = [proposals[s].request for s in missing]
+    if _takes_ids(many):  # the keys of the work on an executor (moghs.search.executors)
+        fresh = many(requests, commit, ids=[(episode, s) for s in missing])
+    else:  # an evaluator of its own that keys nothing
+        fresh = many(requests, commit)
     if len(fresh) != len(missing):
         raise SearchError(f"episode {episode}: the evaluator returned {len(fresh)} outcomes "
                           f"for {len(missing)} designs")
     for slot, outcome in zip(missing, fresh):
         outcomes[slot] = outcome
     return outcomes, float(sum(o.seconds for o in fresh))
+
+
+def _takes_ids(method) -> bool:
+    try:
+        return "ids" in inspect.signature(method).parameters
+    except (TypeError, ValueError):
+        return False
 
 
 def _run(algo, evaluator, recorder, archive, checkpoint_every, on_progress, stop_after):

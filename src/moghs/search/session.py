@@ -94,18 +94,21 @@ def check_batch(batch) -> None:
                           f"got {batch!r}")
 
 
-def build(settings: SearchSettings):
-    """(algorithm, evaluator) for the settings; the caller closes the evaluator."""
+def build(settings: SearchSettings, executor=None, run: str = ""):
+    """(algorithm, evaluator) for the settings; the caller closes the evaluator. ``executor``
+    (:mod:`moghs.search.executors`): where evaluations run, this machine's worker processes
+    when None; the caller owns it. ``run`` names the run in the keys of its work there."""
     grammar = load_grammar(settings.grammar)
     space = DesignSpace(grammar)
     cls = algorithm_class(settings.algo)
     algo = cls(settings.algorithm_config(), tuple(settings.tasks), space)
     evaluator: Evaluator
     if settings.evaluator == "mock":
-        evaluator = MockEvaluator(settings.tasks, settings.grammar)
+        evaluator = MockEvaluator(settings.tasks, settings.grammar, executor=executor, run=run)
     else:
         cores = os.cpu_count() or 1
         evaluator = TaskEvaluator(settings.tasks, settings.grammar,
                                   planner_preset(settings.preset, settings.planner_overrides),
-                                  min(settings.workers, cores), settings.batch)
+                                  min(settings.workers, cores), settings.batch,
+                                  executor=executor, run=run)
     return algo, evaluator

@@ -12,7 +12,7 @@ import contextlib
 import multiprocessing
 import os
 import time
-from typing import Mapping, Sequence, Union
+from typing import Any, Mapping, NamedTuple, Sequence, Union
 
 import numpy as np
 
@@ -105,10 +105,24 @@ def invalid_results(task_names: Sequence[str], reason: str, seconds: float = 0.0
     return [TaskResult(n, None, False, reason, seconds, 0) for n in task_names]
 
 
-def _run_one(args) -> TaskResult:
-    name, overrides, robot, pre, seed, planner, threads, inputs = args
-    task = get_task(name, **overrides)
-    return task.evaluate(robot, pre, seed, planner, threads, inputs)
+class PlannerJob(NamedTuple):
+    """One task of one built design: what a worker process (or a cluster node) needs to
+    score it. Named, so that an executor can say which task a job is and give it the
+    threads that it reserves for it (:mod:`moghs.search.executors`)."""
+    name: str
+    overrides: dict
+    robot: Any
+    pre: Any
+    seed: int
+    planner: PlannerConfig
+    threads: int
+    inputs: np.ndarray | None
+
+
+def run_planner_job(job: PlannerJob) -> TaskResult:
+    """Score one job (in a worker process, or here for design-only tasks)."""
+    task = get_task(job.name, **job.overrides)
+    return task.evaluate(job.robot, job.pre, job.seed, job.planner, job.threads, job.inputs)
 
 
 def evaluate_design(rules: Sequence[int], task_names: Sequence[str], grammar: Grammar | None = None,
@@ -156,7 +170,9 @@ def evaluate_robot(robot, pre, task_names, seed: int | Sequence[int] = 0, planne
     objective). Planner tasks run in ``pool`` when given (a search keeps one
     :class:`TaskPool` for its whole run, since starting processes per design would
     cost more than a design-only evaluation), else in a pool made for this call when
-    there are several, else here; the threads are shared out among them.
+    there are several, else here; the threads are shared out among them. ``pool`` is
+    anything with ``submit(run_planner_job, job)`` returning a future: a process pool,
+    or an executor's bound pool that sends each :class:`PlannerJob` to a cluster.
     """
     seeds = [seed] * len(task_names) if isinstance(seed, (int, np.integer)) else list(seed)
     if len(seeds) != len(task_names):
@@ -169,8 +185,8 @@ def evaluate_robot(robot, pre, task_names, seed: int | Sequence[int] = 0, planne
     inputs = _replay_inputs(inputs or {}, robot.dof, planner.episode_len, planned)
     total = default_threads(check_parallelism("threads", threads) or planner.threads)
     per_task = max(1, total // max(1, len(planned)))
-    jobs = {n: (n, task_overrides.get(n, {}), robot, pre, s, planner,
-                per_task if n in planned else 1, inputs.get(n))
+    jobs = {n: PlannerJob(n, task_overrides.get(n, {}), robot, pre, s, planner,
+                          per_task if n in planned else 1, inputs.get(n))
             for n, s in zip(task_names, seeds)}
     results: dict[str, TaskResult] = {}
     if planned and (pool is not None or (parallel and len(planned) > 1)):
@@ -178,15 +194,15 @@ def evaluate_robot(robot, pre, task_names, seed: int | Sequence[int] = 0, planne
             if pool is None:
                 pool = stack.enter_context(futures.ProcessPoolExecutor(
                     max_workers=len(planned), mp_context=multiprocessing.get_context("spawn")))
-            running = {n: pool.submit(_run_one, jobs[n]) for n in planned}
+            running = {n: pool.submit(run_planner_job, jobs[n]) for n in planned}
             for n in task_names:
                 if n not in running:
-                    results[n] = _run_one(jobs[n])
+                    results[n] = run_planner_job(jobs[n])
             for n, fut in running.items():
                 results[n] = fut.result()
     else:
         for n in task_names:
-            results[n] = _run_one(jobs[n])
+            results[n] = run_planner_job(jobs[n])
     return [results[n] for n in task_names]
 
 

@@ -1,0 +1,210 @@
+"""How well a batched MOGHS search keeps a Ray cluster busy, and what a full search would cost.
+
+(1) Scaling. For each N (default 4, 16, 64) a Ray instance with N logical CPUs is started
+on this machine, and MOGHS runs with B = N designs per episode (``--batch N``) through the
+Ray executor. Each evaluation is one Ray task that sleeps a fixed time (default 2 s,
+using no CPU: a stand-in for a planner task on a node of its own) and returns the mock
+evaluator's rewards; the design and learning phases are MOGHS's own, at the paper's
+hyper-parameters (as in search_overhead.py), on this machine. After one untimed warm-up
+episode (Ray starts its N worker processes), the next episodes are timed:
+
+    wall time per evaluation = wall time / (episodes x N)
+    ideal                    = sleep / N
+    parallel efficiency      = ideal / wall time per evaluation
+
+with the design, evaluation (sleep + Ray's overhead) and learning seconds per episode.
+Targets: efficiency >= 0.8 at N = 16 and >= 0.6 at N = 64.
+
+(2) Projection, from measured timings only: one evaluation of the README Flat design on
+`flat` with each planner preset (as benchmarks/mpc_throughput.py measures it), at
+``--project-threads`` threads (default 1: a unit reserves one core), and the design and
+learning seconds per episode measured in (1) at B = 64. A flat,design search of the
+paper's 2000 evaluations on a 64-core cluster, as 2000 / B episodes of B = 64 / threads
+designs (one planner task each, all at once; `design` is scored on the driver), takes
+
+    ceil(2000 / B) x (evaluation seconds + design + learning seconds of one episode)
+
+next to the paper's 20 h (2000 evaluations one after another on a 64-core machine).
+
+    python benchmarks/ray_scaling.py [--cpus 4,16,64] [--sleep 2] [--episodes 3]
+                                     [--presets paper,fast,quick,tiny] [--no-projection]
+
+A quick check: ``--cpus 4 --episodes 2 --presets tiny``. N = 64 starts 64 worker
+processes; on a small machine run it for a few episodes only.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch loads (see search_overhead)
+os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+
+import argparse  # noqa: E402
+import logging  # noqa: E402
+import platform  # noqa: E402
+import statistics  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+try:
+    import moghs  # noqa: F401
+except ImportError:  # running from a checkout without PYTHONPATH=src
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+from moghs.search import MemoryRecorder, SearchSettings, build, run_search  # noqa: E402
+from moghs.search.evaluator import EvalOutcome, Evaluator, MockEvaluator  # noqa: E402
+from moghs.search.executors import RayExecutor, gather, import_ray, unit_key  # noqa: E402
+
+PAPER = dict(num_samples=16, depth=40, opt_iter=25, batch_size=32, num_weights=10, lr=1e-4,
+             eps_start=1.0, eps_end=0.1, eps_decay=0.3, eps_sample_start=1.0,
+             eps_sample_end=0.1, eps_sample_decay=0.3, max_nodes=80)
+PAPER_EPISODES = 2000
+PAPER_HOURS = 20.0  # the paper's flat-design search on a 64-core machine
+TARGETS = {16: 0.8, 64: 0.6}
+
+
+def sleep_unit(seconds: float, rewards: list) -> list:
+    """The Ray task of one evaluation: wait, using no CPU, and hand the rewards back.
+    Defined in this script (Ray ships it by value), so workers import nothing of moghs."""
+    time.sleep(seconds)
+    return rewards
+
+
+class SleepingEvaluator(Evaluator):
+    """The mock evaluator's rewards (computed here, microseconds), each evaluation a Ray task
+    that takes ``sleep`` seconds, keyed (run, episode, slot) like every unit."""
+
+    def __init__(self, objectives, executor, sleep: float, run: str):
+        self.objectives = tuple(objectives)
+        self.mock = MockEvaluator(objectives)
+        self.executor, self.sleep, self.run = executor, sleep, run
+        self.calls = 0
+
+    def evaluate(self, request):
+        return self.evaluate_many([request])[0]
+
+    def evaluate_many(self, requests, on_outcome=None, ids=None):
+        self.calls += 1
+        ids = ids or [(10 ** 6 + self.calls, i) for i in range(len(requests))]
+        start = time.perf_counter()
+        args = [(self.sleep, self.mock.evaluate(r).rewards) for r in requests]
+
+        def done(i, rewards):
+            if on_outcome is not None:
+                on_outcome(i, self._outcome(rewards, start))
+
+        got = gather(self.executor, [unit_key(self.run, e, s) for e, s in ids], sleep_unit,
+                     args, done)
+        return [self._outcome(r, start) for r in got]
+
+    def _outcome(self, rewards, start):
+        return EvalOutcome(list(rewards), [None] * len(rewards), time.perf_counter() - start)
+
+    def close(self):
+        pass
+
+
+def scaling(n: int, sleep: float, episodes: int, seed: int) -> dict:
+    ray = import_ray()
+    ray.init(num_cpus=n, include_dashboard=False, logging_level=logging.WARNING,
+             log_to_driver=False)
+    executor = RayExecutor("auto")
+    try:
+        settings = SearchSettings(algo="moghs", tasks=["mock_a", "mock_b"], episodes=PAPER_EPISODES,
+                                  seed=seed, evaluator="mock", batch=n, algo_overrides=dict(PAPER))
+        algo, _ = build(settings)
+        evaluator = SleepingEvaluator(settings.tasks, executor, sleep, f"scaling-{n}")
+        recorder = MemoryRecorder()
+        ends = []  # when each episode ended; the first is the warm-up (Ray starts N workers)
+        run_search(algo, evaluator, recorder, stop_after=1 + episodes,
+                   on_progress=lambda _p: ends.append(time.perf_counter()))
+        wall = ends[-1] - ends[0]
+    finally:
+        executor.close()
+        ray.shutdown()
+    timed = [recorder.timings[e] for e in sorted(recorder.timings)[1:]]
+    evals = episodes * n
+    per_eval = wall / evals
+    return dict(n=n, wall=wall, per_eval=per_eval, ideal=sleep / n,
+                efficiency=(sleep / n) / per_eval,
+                design=statistics.median(t["design"] for t in timed),
+                evaluate=statistics.median(t["evaluate"] for t in timed),
+                learn=statistics.median(t["learn"] for t in timed))
+
+
+def measure_presets(presets: list[str], threads: int, seed: int) -> dict[str, tuple[float, int]]:
+    """(seconds, physics steps) of one evaluation of the README Flat design on flat."""
+    from moghs.control import planner_preset
+    from moghs.grammar import load_grammar
+    from moghs.grammar.examples import README_DESIGNS
+    from moghs.robot import build_normalized_robot, presimulate
+    from moghs.tasks import get_task
+    robot = build_normalized_robot(load_grammar().derive(README_DESIGNS["Flat"]))
+    pre = presimulate(robot)
+    task = get_task("flat")
+    out = {}
+    for name in presets:
+        cfg = planner_preset(name)
+        start = time.perf_counter()
+        result = task.evaluate(robot, pre, seed, cfg, threads)
+        out[name] = (time.perf_counter() - start, result.physics_steps)
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--cpus", default="4,16,64", help="logical CPUs N of each Ray instance; B = N")
+    p.add_argument("--sleep", type=float, default=2.0, help="seconds per evaluation (default 2)")
+    p.add_argument("--episodes", type=int, default=3, help="timed episodes per N (default 3)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--presets", default=None, help="presets to project (default: all)")
+    p.add_argument("--project-threads", type=int, default=1,
+                   help="planner threads of one evaluation in the projection (default 1)")
+    p.add_argument("--no-projection", action="store_true")
+    args = p.parse_args(argv)
+    from moghs.control.config import PRESETS
+    ray = import_ray()
+    cpus = [int(c) for c in args.cpus.split(",") if c]
+    print(f"machine: {os.cpu_count()} cores ({platform.processor() or platform.machine()}); "
+          f"ray {ray.__version__}; MOGHS at the paper's hyper-parameters; sleep {args.sleep} s "
+          f"per evaluation; {args.episodes} timed episodes after 1 warm-up")
+    print(f"{'N=B':>5} {'wall s':>8} {'s/eval':>8} {'ideal':>8} {'effic.':>7} {'target':>7} "
+          f"{'design s':>9} {'evaluate s':>11} {'learn s':>8}   (seconds per episode: medians)")
+    rows = []
+    for n in cpus:
+        r = scaling(n, args.sleep, args.episodes, args.seed)
+        rows.append(r)
+        target = TARGETS.get(n)
+        mark = "" if target is None else f">={target}" + (" ok" if r["efficiency"] >= target
+                                                          else " MISS")
+        print(f"{n:>5} {r['wall']:>8.2f} {r['per_eval']:>8.4f} {r['ideal']:>8.4f} "
+              f"{r['efficiency']:>7.3f} {mark:>7} {r['design']:>9.3f} {r['evaluate']:>11.3f} "
+              f"{r['learn']:>8.3f}", flush=True)
+    if args.no_projection:
+        return 0
+    big = max(rows, key=lambda r: r["n"]) if rows else None
+    names = args.presets.split(",") if args.presets else list(PRESETS)
+    timings = measure_presets(names, args.project_threads, args.seed)
+    cores, threads = 64, args.project_threads
+    b = cores // threads
+    overhead = (big["design"] + big["learn"]) if big else 0.0
+    print()
+    print(f"projection: flat,design, the paper's {PAPER_EPISODES} evaluations on a "
+          f"{cores}-core cluster, as {PAPER_EPISODES} / B episodes of B = {b} designs ({threads} planner thread each), one flat planner "
+          f"task per design (design is scored on the driver); design + learning "
+          f"{overhead:.2f} s per episode as measured above at B = {big['n'] if big else 0} "
+          f"on this machine; one evaluation measured here at {threads} thread(s)")
+    print(f"{'preset':>8} {'steps':>10} {'eval s':>8} {'episodes':>9} {'projected h':>12} "
+          f"{'paper':>6}")
+    for name, (seconds, steps) in timings.items():
+        batches = -(-PAPER_EPISODES // b)
+        hours = batches * (seconds + overhead) / 3600
+        print(f"{name:>8} {steps:>10} {seconds:>8.2f} {batches:>9} {hours:>12.3f} "
+              f"{PAPER_HOURS:>5.0f}h")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
