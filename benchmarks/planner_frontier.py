@@ -40,6 +40,7 @@ import os
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import argparse  # noqa: E402
+import collections  # noqa: E402
 import concurrent.futures as cf  # noqa: E402
 import csv  # noqa: E402
 import dataclasses  # noqa: E402
@@ -103,6 +104,8 @@ class Point:
     seconds: float
     per_task: dict[str, float]
     complete: bool
+    compared: float | None = None  # mean reward over the compared tasks (None: not all run)
+    compared_steps: float | None = None
     non_dominated: bool = False
 
 
@@ -175,30 +178,56 @@ def summarise(rows: list[dict], grid: list[tuple[str, dict]]) -> list[Point]:
                             float(np.mean([int(r["physics_steps"]) for r in mine])),
                             float(np.mean([float(r["seconds"]) for r in mine])), per_task,
                             len(mine) == total))
-    done = [p for p in points if p.complete]
+    tasks = compared_tasks(rows)
+    per_cell = len(DESIGNS) * len(SEEDS)
     marked = []
     for p in points:
-        nd = p.complete and not any(q.mean_reward >= p.mean_reward and q.steps <= p.steps
-                                    and (q.mean_reward > p.mean_reward or q.steps < p.steps)
-                                    for q in done)
-        marked.append(dataclasses.replace(p, non_dominated=nd))
-    return marked
+        mine = [r for r in rows if r["config"] == p.name and r["task"] in tasks]
+        if tasks and len(mine) == per_cell * len(tasks):
+            p = dataclasses.replace(
+                p, compared=float(np.mean([float(r["reward"]) if r["valid"] == "True"
+                                           else INVALID_REWARD for r in mine])),
+                compared_steps=float(np.mean([int(r["physics_steps"]) for r in mine])))
+        marked.append(p)
+    shown = [p for p in marked if p.compared is not None]
+    return [dataclasses.replace(p, non_dominated=p.compared is not None and not any(
+        q.compared >= p.compared and q.compared_steps <= p.compared_steps
+        and (q.compared > p.compared or q.compared_steps < p.compared_steps) for q in shown))
+        for p in marked]
 
 
-def write_tables(out: Path, points: list[Point], grid: list[tuple[str, dict]]) -> None:
+def compared_tasks(rows: list[dict]) -> tuple[str, ...]:
+    """The tasks the frontier compares on: the whole workload once two configurations have
+    it; before that (a partial run), the tasks that the reference, ``paper``, has complete."""
+    per_cell = len(DESIGNS) * len(SEEDS)
+    count = collections.Counter((r["config"], r["task"]) for r in rows)
+    full = {c for c in {r["config"] for r in rows} if all(count[(c, t)] == per_cell for t in TASKS)}
+    if len(full) >= 2:
+        return TASKS
+    return tuple(t for t in TASKS if count[("paper", t)] == per_cell)
+
+
+def write_tables(out: Path, points: list[Point], grid: list[tuple[str, dict]],
+                 tasks: tuple[str, ...]) -> None:
     overrides = dict(grid)
-    paper = next((p for p in points if p.name == "paper" and p.complete), None)
-    cols = ["config", "evaluations", "invalid", "mean_reward", "physics_steps", "seconds",
+    paper = next((p for p in points if p.name == "paper" and p.compared is not None), None)
+    cols = ["config", "evaluations", "invalid", "mean_reward", "compared_reward", "compared_steps",
+            "physics_steps", "seconds",
             "steps_vs_paper", "reward_vs_paper", *[f"reward_{t}" for t in TASKS], "non_dominated",
             "fields"]
     with (out / "table.csv").open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(cols)
         for p in points:
-            w.writerow([p.name, p.evaluations, p.invalid, f"{p.mean_reward:.4f}", f"{p.steps:.0f}",
+            w.writerow([p.name, p.evaluations, p.invalid, f"{p.mean_reward:.4f}",
+                        "" if p.compared is None else f"{p.compared:.4f}",
+                        "" if p.compared_steps is None else f"{p.compared_steps:.0f}",
+                        f"{p.steps:.0f}",
                         f"{p.seconds:.2f}",
-                        f"{p.steps / paper.steps:.4f}" if paper else "",
-                        f"{p.mean_reward - paper.mean_reward:+.4f}" if paper else "",
+                        f"{p.compared_steps / paper.compared_steps:.4f}"
+                        if paper and p.compared is not None else "",
+                        f"{p.compared - paper.compared:+.4f}" if paper and p.compared is not None
+                        else "",
                         *[f"{p.per_task[t]:.4f}" if t in p.per_task else "" for t in TASKS],
                         p.non_dominated, json.dumps(overrides[p.name], sort_keys=True)])
     lines = [f"# Planner frontier (world version {WORLD_VERSION})", "",
@@ -206,42 +235,48 @@ def write_tables(out: Path, points: list[Point], grid: list[tuple[str, dict]]) -
              f"{', '.join(TASKS)} = {len(workload())} evaluations per configuration; invalid "
              f"evaluations count as {INVALID_REWARD:g}. Machine: {os.cpu_count()} cores "
              f"({platform.processor() or platform.machine()}); seconds are per evaluation with "
-             "one planner thread, two evaluations running at once. `*`: non-dominated.", "",
-             "| config | evals | invalid | mean reward | steps/eval | s/eval | steps vs paper | "
-             + " | ".join(TASKS) + " | fields |",
-             "|---|---|---|---|---|---|---|" + "---|" * len(TASKS) + "---|"]
+             "one planner thread, two evaluations running at once. `*`: non-dominated on the "
+             f"compared tasks ({', '.join(tasks) or 'none yet'}"
+             + ("" if tasks == TASKS else ": the workload is not complete yet, so configurations "
+                "are compared on the tasks the reference `paper` has finished") + ").", "",
+             "| config | evals | invalid | mean reward (all its evals) | compared reward | "
+             "steps/eval | s/eval | steps vs paper | " + " | ".join(TASKS) + " | fields |",
+             "|---|---|---|---|---|---|---|---|" + "---|" * len(TASKS) + "---|"]
     for p in points:
-        star = " *" if p.non_dominated else ("" if p.complete else " (partial)")
+        star = (" *" if p.non_dominated else "") + ("" if p.complete else " (partial)")
         lines.append(
             f"| {p.name}{star} | {p.evaluations} | {p.invalid} | {p.mean_reward:.3f} | "
+            + ("" if p.compared is None else f"{p.compared:.3f}") + " | "
             f"{p.steps:,.0f} | {p.seconds:.2f} | "
-            + (f"{p.steps / paper.steps:.3f}" if paper else "") + " | "
+            + (f"{p.compared_steps / paper.compared_steps:.3f}"
+               if paper and p.compared is not None else "") + " | "
             + " | ".join(f"{p.per_task[t]:.3f}" if t in p.per_task else "" for t in TASKS)
             + f" | `{json.dumps(overrides[p.name], sort_keys=True)}` |")
     (out / "table.md").write_text("\n".join(lines) + "\n")
 
 
-def plot(out: Path, points: list[Point]) -> None:
+def plot(out: Path, points: list[Point], tasks: tuple[str, ...]) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(8, 5.5))
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
-    done = [p for p in points if p.complete]
+    done = [p for p in points if p.compared is not None]
     for p in done:
-        ax.scatter(p.steps, p.mean_reward, marker="o" if p.non_dominated else "x",
+        ax.scatter(p.compared_steps, p.compared, marker="o" if p.non_dominated else "x",
                    color="C3" if p.non_dominated else "C7", s=40, zorder=3)
-        ax.annotate(p.name, (p.steps, p.mean_reward), fontsize=7, xytext=(4, 3),
+        ax.annotate(p.name, (p.compared_steps, p.compared), fontsize=7, xytext=(4, 3),
                     textcoords="offset points")
-    front = sorted((p for p in done if p.non_dominated), key=lambda p: p.steps)
+    front = sorted((p for p in done if p.non_dominated), key=lambda p: p.compared_steps)
     if front:
-        ax.plot([p.steps for p in front], [p.mean_reward for p in front], color="C3", lw=1,
+        ax.plot([p.compared_steps for p in front], [p.compared for p in front], color="C3", lw=1,
                 drawstyle="steps-post", label="non-dominated")
         ax.legend(loc="lower right")
     ax.set_xscale("log")
     ax.set_xlabel("physics steps per evaluation (log scale)")
-    ax.set_ylabel(f"mean reward over the workload ({len(workload())} evaluations)")
+    n = len(DESIGNS) * len(SEEDS) * len(tasks)
+    ax.set_ylabel(f"mean reward, {', '.join(tasks)} ({n} evaluations per point)")
     ax.set_title(f"Planner frontier (world version {WORLD_VERSION})")
     ax.grid(True, alpha=0.3)
     fig.tight_layout()
@@ -305,8 +340,8 @@ def main() -> None:
                     f.flush()
                     rows.append({k: str(v) for k, v in row.items()})
             points = summarise(rows, GRID)
-            write_tables(out, points, GRID)
-            plot(out, points)
+            write_tables(out, points, GRID, compared_tasks(rows))
+            plot(out, points, compared_tasks(rows))
     for p in summarise(rows, GRID):
         print(f"{p.name:24s} reward {p.mean_reward:7.3f}  steps {p.steps:12,.0f}  "
               f"{p.seconds:6.2f} s/eval  {'*' if p.non_dominated else ' '}"
