@@ -5,15 +5,22 @@ on this machine, and MOGHS runs with B = N designs per episode (``--batch N``) t
 Ray executor. Each evaluation is one Ray task that sleeps a fixed time (default 2 s,
 using no CPU: a stand-in for a planner task on a node of its own) and returns the mock
 evaluator's rewards; the design and learning phases are MOGHS's own, at the paper's
-hyper-parameters (as in search_overhead.py), on this machine. After one untimed warm-up
-episode (Ray starts its N worker processes), the next episodes are timed:
+hyper-parameters (as in search_overhead.py), on this machine. After an untimed warm-up
+(N sleeps at once, twice, so that Ray has started its N worker processes, then one
+episode), the next episodes are timed:
 
     wall time per evaluation = wall time / (episodes x N)
     ideal                    = sleep / N
     parallel efficiency      = ideal / wall time per evaluation
 
 with the design, evaluation (sleep + Ray's overhead) and learning seconds per episode.
-Targets: efficiency >= 0.8 at N = 16 and >= 0.6 at N = 64.
+Targets: efficiency >= 0.8 at N = 16 and >= 0.6 at N = 64. Since an episode waits for its
+whole batch and then learns once, efficiency = sleep / (design + evaluation + learning
+seconds of an episode), whatever N: two more columns split it into the executor's part,
+``eval eff.`` = sleep / evaluation seconds (how close the cluster's batch comes to one
+sleep; ``(driver)`` is the part of it spent here computing the mock's rewards before
+the tasks go out), and ``needs s`` = the evaluation time from which the search's own design and
+learning seconds leave the target efficiency (for N without a target: 0.8).
 
 (2) Projection, from measured timings only: one evaluation of the README Flat design on
 `flat` with each planner preset (as benchmarks/mpc_throughput.py measures it), at
@@ -81,6 +88,7 @@ class SleepingEvaluator(Evaluator):
         self.mock = MockEvaluator(objectives)
         self.executor, self.sleep, self.run = executor, sleep, run
         self.calls = 0
+        self.driver_seconds: list[float] = []  # per batch: the mock rewards, computed here
 
     def evaluate(self, request):
         return self.evaluate_many([request])[0]
@@ -90,6 +98,7 @@ class SleepingEvaluator(Evaluator):
         ids = ids or [(10 ** 6 + self.calls, i) for i in range(len(requests))]
         start = time.perf_counter()
         args = [(self.sleep, self.mock.evaluate(r).rewards) for r in requests]
+        self.driver_seconds.append(time.perf_counter() - start)
 
         def done(i, rewards):
             if on_outcome is not None:
@@ -112,6 +121,10 @@ def scaling(n: int, sleep: float, episodes: int, seed: int) -> dict:
              log_to_driver=False)
     executor = RayExecutor("auto")
     try:
+        # Ray starts worker processes a few at a time; have all N running before timing
+        for round_ in range(2):
+            gather(executor, [unit_key("warm-up", round_, i) for i in range(n)], sleep_unit,
+                   [(1.0, [])] * n)
         settings = SearchSettings(algo="moghs", tasks=["mock_a", "mock_b"], episodes=PAPER_EPISODES,
                                   seed=seed, evaluator="mock", batch=n, algo_overrides=dict(PAPER))
         algo, _ = build(settings)
@@ -125,13 +138,14 @@ def scaling(n: int, sleep: float, episodes: int, seed: int) -> dict:
         executor.close()
         ray.shutdown()
     timed = [recorder.timings[e] for e in sorted(recorder.timings)[1:]]
+    driver = statistics.median(evaluator.driver_seconds[1:])
     evals = episodes * n
     per_eval = wall / evals
     return dict(n=n, wall=wall, per_eval=per_eval, ideal=sleep / n,
                 efficiency=(sleep / n) / per_eval,
                 design=statistics.median(t["design"] for t in timed),
                 evaluate=statistics.median(t["evaluate"] for t in timed),
-                learn=statistics.median(t["learn"] for t in timed))
+                learn=statistics.median(t["learn"] for t in timed), driver=driver)
 
 
 def measure_presets(presets: list[str], threads: int, seed: int) -> dict[str, tuple[float, int]]:
@@ -170,8 +184,9 @@ def main(argv=None) -> int:
     print(f"machine: {os.cpu_count()} cores ({platform.processor() or platform.machine()}); "
           f"ray {ray.__version__}; MOGHS at the paper's hyper-parameters; sleep {args.sleep} s "
           f"per evaluation; {args.episodes} timed episodes after 1 warm-up")
-    print(f"{'N=B':>5} {'wall s':>8} {'s/eval':>8} {'ideal':>8} {'effic.':>7} {'target':>7} "
-          f"{'design s':>9} {'evaluate s':>11} {'learn s':>8}   (seconds per episode: medians)")
+    print(f"{'N=B':>5} {'wall s':>8} {'s/eval':>8} {'ideal':>8} {'effic.':>7} {'target':>9} "
+          f"{'design s':>9} {'evaluate s':>11} {'(driver)':>9} {'learn s':>8} {'eval eff.':>9} "
+          f"{'needs s':>8}   (seconds per episode: medians)")
     rows = []
     for n in cpus:
         r = scaling(n, args.sleep, args.episodes, args.seed)
@@ -179,9 +194,13 @@ def main(argv=None) -> int:
         target = TARGETS.get(n)
         mark = "" if target is None else f">={target}" + (" ok" if r["efficiency"] >= target
                                                           else " MISS")
+        goal = target or 0.8
+        needs = (r["design"] + r["learn"]) * goal / (1 - goal)
         print(f"{n:>5} {r['wall']:>8.2f} {r['per_eval']:>8.4f} {r['ideal']:>8.4f} "
-              f"{r['efficiency']:>7.3f} {mark:>7} {r['design']:>9.3f} {r['evaluate']:>11.3f} "
-              f"{r['learn']:>8.3f}", flush=True)
+              f"{r['efficiency']:>7.3f} {mark:>9} {r['design']:>9.3f} {r['evaluate']:>11.3f} "
+              f"{r['driver']:>9.3f} {r['learn']:>8.3f} {args.sleep / r['evaluate']:>9.3f} "
+              f"{needs:>8.1f}",
+              flush=True)
     if args.no_projection:
         return 0
     big = max(rows, key=lambda r: r["n"]) if rows else None
@@ -189,20 +208,24 @@ def main(argv=None) -> int:
     timings = measure_presets(names, args.project_threads, args.seed)
     cores, threads = 64, args.project_threads
     b = cores // threads
-    overhead = (big["design"] + big["learn"]) if big else 0.0
+    ray_part = max(0.0, big["evaluate"] - args.sleep) if big else 0.0
+    search = (big["design"] + big["learn"]) if big else 0.0
     print()
-    print(f"projection: flat,design, the paper's {PAPER_EPISODES} evaluations on a "
-          f"{cores}-core cluster, as {PAPER_EPISODES} / B episodes of B = {b} designs ({threads} planner thread each), one flat planner "
-          f"task per design (design is scored on the driver); design + learning "
-          f"{overhead:.2f} s per episode as measured above at B = {big['n'] if big else 0} "
-          f"on this machine; one evaluation measured here at {threads} thread(s)")
-    print(f"{'preset':>8} {'steps':>10} {'eval s':>8} {'episodes':>9} {'projected h':>12} "
-          f"{'paper':>6}")
+    print(f"projection: flat,design on a {cores}-core cluster, B = {b} designs per episode "
+          f"({threads} planner thread each; design is scored on the driver). Per episode: "
+          f"one evaluation (measured here, {threads} thread(s)) + Ray's part {ray_part:.2f} s "
+          f"+ design and learning {search:.2f} s (both measured above at B = "
+          f"{big['n'] if big else 0}, on this machine)")
+    episodes = -(-PAPER_EPISODES // b)
+    print(f"{'preset':>8} {'steps':>10} {'eval s':>8} {'episode s':>10} "
+          f"{f'{PAPER_EPISODES} evals':>12} {f'{PAPER_EPISODES} episodes':>14} {'paper':>6}")
     for name, (seconds, steps) in timings.items():
-        batches = -(-PAPER_EPISODES // b)
-        hours = batches * (seconds + overhead) / 3600
-        print(f"{name:>8} {steps:>10} {seconds:>8.2f} {batches:>9} {hours:>12.3f} "
-              f"{PAPER_HOURS:>5.0f}h")
+        episode = seconds + ray_part + search
+        print(f"{name:>8} {steps:>10} {seconds:>8.2f} {episode:>10.2f} "
+              f"{episodes * episode / 3600:>10.3f} h {PAPER_EPISODES * episode / 3600:>12.2f} h "
+              f"{PAPER_HOURS:>5.0f} h")
+    print(f"({PAPER_EPISODES} evals: the paper's budget, {episodes} episodes of {b}; "
+          f"{PAPER_EPISODES} episodes: {PAPER_EPISODES * b} evaluations)")
     return 0
 
 

@@ -224,6 +224,7 @@ class Experiment:
             raise
         finally:
             executor.turns = None
+            executor.clear_interrupt()  # every run has stopped: the executor may serve again
         first = next((e for e in errors if not isinstance(e, KeyboardInterrupt)), None)
         if first is not None:
             raise first

@@ -140,7 +140,8 @@ class Executor:
             if self._interrupted:
                 return _failed(KeyboardInterrupt())
             known = self._ledger.get(key)
-            if known is not None and not (known.done() and known.exception() is not None):
+            if known is not None and not (known.done() and (
+                    known.cancelled() or known.exception() is not None)):
                 return known
             if episode > self._latest.get(run, -1):
                 self._latest[run] = episode
@@ -167,6 +168,11 @@ class Executor:
     def _stop(self, pending: list[futures.Future]) -> None:
         for fut in pending:  # a process pool's future: cancelled if it has not started
             fut.cancel()
+
+    def clear_interrupt(self) -> None:
+        """Take submissions again after :meth:`interrupt` (once the runs it stopped are)."""
+        with self._guard:
+            self._interrupted = False
 
     def driving(self, torch_threads: int = 0):
         """Held around one run's episode loop: its turn at the driver's own work where several
@@ -324,6 +330,11 @@ class RayExecutor(Executor):
         ray = import_ray()
         self._joined = not ray.is_initialized()  # leave a connection made by the caller open
         self.ray = connect_ray(address)
+        if self.cpus() < 1:  # every unit would wait for ever
+            self.close()
+            raise ExecutorError(f"the Ray cluster at {address} has no CPUs to run evaluations "
+                                "on: add a node with `ray start --address HEAD_IP:6379` (a head "
+                                "started with --num-cpus 0 runs none itself)")
         # one Ray function per unit function, made once: a worker then imports only that
         # function's module (moghs.tasks.evaluate for planner tasks, not torch's search layer)
         self._remotes: dict[Callable, Any] = {}
