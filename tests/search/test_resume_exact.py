@@ -50,6 +50,8 @@ def test_sigkill_resume_is_exact_for_ghs(tmp_path):
     _check(tmp_path, "ghs", 3)
 
 
+@pytest.mark.slow  # about 90 s on a loaded 2-core machine; tests/search/test_batch.py stops and
+# resumes batched runs in-process at every slot boundary within the default suite
 def test_sigkill_resume_is_exact_for_a_batched_run(tmp_path):
     """``--batch 3``: killed at three points (a kill can land inside a batch, between the
     commits of its slots), resumed each time, the run equals the straight one row for row."""
