@@ -15,27 +15,8 @@ import pytest
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch is first imported, if it is not yet
 
-from moghs.cli.main import main  # noqa: E402
+from cli_helpers import SEARCH, TINY, assert_one_line_error, run  # noqa: E402
 
-TINY = ["--set", "opt_iter=1", "--set", "num_samples=2", "--set", "batch_size=4",
-        "--set", "torch_threads=1", "--workers", "1"]
-SEARCH = ["search", "--algo", "moghs", "--tasks", "design,height", "--mock", "--quiet", *TINY]
-
-
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def assert_one_line_error(code, out, err, *fragments):
-    assert code == 2, (code, out, err)
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("moghs: error:"), err
-    assert "Traceback" not in err
-    for frag in fragments:
-        assert frag in lines[0], (frag, lines[0])
 
 
 def evaluations(path):
@@ -65,7 +46,7 @@ BAD = [("0", "batch must be a whole number of designs per episode, at least 1, g
 @pytest.mark.parametrize("value, fragment", BAD)
 def test_search_refuses_a_bad_batch(capsys, in_tmp_dir, value, fragment):
     code, out, err = run(capsys, *SEARCH, "--episodes", 2, "--batch", value, "--out", "r")
-    assert_one_line_error(code, out, err, fragment)
+    assert_one_line_error(code, err, fragment)
     assert list(in_tmp_dir.iterdir()) == []
 
 
@@ -74,20 +55,20 @@ def test_compare_refuses_a_bad_batch(capsys, in_tmp_dir, value, fragment):
     code, out, err = run(capsys, "compare", "--combo", "design-height", "--mock", "--algos",
                          "random,moghs", "--episodes", 2, "--seeds", 1, "--batch", value,
                          *TINY, "--quiet", "--out", "e")
-    assert_one_line_error(code, out, err, fragment)
+    assert_one_line_error(code, err, fragment)
     assert list(in_tmp_dir.iterdir()) == []
 
 
 def test_batch_is_not_a_set_setting(capsys, in_tmp_dir):
     code, out, err = run(capsys, *SEARCH, "--episodes", 2, "--set", "batch=3", "--out", "r")
-    assert_one_line_error(code, out, err, "set batch with --batch")
+    assert_one_line_error(code, err, "set batch with --batch")
     assert list(in_tmp_dir.iterdir()) == []
 
 
 def test_an_algorithm_without_batches_is_a_one_line_error(capsys, in_tmp_dir):
     code, out, err = run(capsys, "search", "--algo", "nsga2", "--tasks", "design,height",
                          "--mock", "--episodes", 2, "--batch", 2, "--out", "r")
-    assert_one_line_error(code, out, err, "nsga2 takes no batch (got 2)", "pop_size")
+    assert_one_line_error(code, err, "nsga2 takes no batch (got 2)", "pop_size")
     assert list(in_tmp_dir.iterdir()) == []
 
 

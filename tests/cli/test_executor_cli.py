@@ -14,25 +14,8 @@ import pytest
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from moghs.cli.main import main  # noqa: E402
+from cli_helpers import SEARCH, assert_one_line_error, run  # noqa: E402
 
-TINY = ["--set", "opt_iter=1", "--set", "num_samples=2", "--set", "batch_size=4",
-        "--set", "torch_threads=1", "--workers", "1"]
-SEARCH = ["search", "--algo", "moghs", "--tasks", "design,height", "--mock", "--quiet", *TINY]
-
-
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def assert_one_line_error(code, err, *fragments):
-    assert code == 2, (code, err)
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("moghs: error:"), err
-    for frag in fragments:
-        assert frag in lines[0], (frag, lines[0])
 
 
 @pytest.fixture(autouse=True)

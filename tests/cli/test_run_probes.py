@@ -18,28 +18,12 @@ from pathlib import Path
 
 import pytest
 
+from cli_helpers import SEARCH, run
+from cli_helpers import assert_one_line_error as one_line_error
 from moghs.cli.main import main
 from moghs.experiments.store import RunStore
 from moghs.search import SearchSettings, build, run_search
 
-TINY = ["--set", "num_samples=2", "--set", "opt_iter=1", "--set", "batch_size=4",
-        "--set", "torch_threads=1", "--workers", "1"]
-SEARCH = ["search", "--algo", "moghs", "--tasks", "design,height", "--mock", "--quiet", *TINY]
-
-
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def one_line_error(code, err, *fragments):
-    assert code == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("moghs: error:"), err
-    for f in fragments:
-        assert f in lines[0], (f, lines[0])
-    return lines[0]
 
 
 @pytest.fixture(scope="module")
