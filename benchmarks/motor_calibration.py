@@ -66,15 +66,17 @@ def main() -> None:
     values = [stiffness(v) for v in args.stiffness.split(",")]
     seeds = [int(s) for s in args.seeds.split(",")]
     grammar = load_grammar()
-    robots = {}
-    for name in args.designs.split(","):
+
+    def design(name):
         robot = build_normalized_robot(grammar.derive(README_DESIGNS[name]))
-        robots[name] = (robot, presimulate(robot))
+        return robot, presimulate(robot)
+
     print(f"machine: {os.cpu_count()} cores ({platform.processor() or platform.machine()})")
     if not args.no_rewards:
         print(f"paper planner on flat; the original's Flat design: {ORIGINAL_FLAT}")
         for c in values:
-            for name, (robot, pre) in robots.items():
+            for name in args.designs.split(","):
+                robot, pre = design(name)
                 rewards = [evaluate(robot, pre, c, "paper", s, args.threads)[0].result for s in seeds]
                 print(f"  c = {'1/(1-kd)' if c is None else c}: {name:10s} "
                       + " / ".join(f"{r:.4f}" for r in rewards)
@@ -82,10 +84,7 @@ def main() -> None:
     if not args.no_speed:
         print("physics steps per second, fast planner, c = 30 against the default:")
         for name in ("Flat", "Ridged"):
-            robot, pre = robots.get(name) or (None, None)
-            if robot is None:
-                robot = build_normalized_robot(grammar.derive(README_DESIGNS[name]))
-                pre = presimulate(robot)
+            robot, pre = design(name)
             rates = {30.0: [], None: []}
             for seed in (0, 1):
                 for c in rates:

@@ -27,13 +27,12 @@ from mujoco import rollout
 from moghs.control import planner_preset
 from moghs.control.config import PRESETS
 from moghs.control.mppi import default_threads
-from moghs.grammar import load_grammar, parse_rule_sequence
+from moghs.grammar import load_grammar
+from moghs.grammar.examples import README_DESIGNS
 from moghs.robot import build_normalized_robot, presimulate
 from moghs.sim.world import WORLD_VERSION
 from moghs.tasks import get_task
 
-FLAT_DESIGN = ("0, 12, 7, 1, 12, 3, 10, 1, 3, 1, 12, 12, 1, 3, 10, 2, 16, 8, 1, 3, 12, 4, 1, 3, "
-               "2, 12, 18, 9, 18, 8, 5, 5, 1, 12, 6, 3")
 
 
 def raw_rollouts(world, threads: int, cfg, horizon: int, seed: int) -> tuple[int, float]:
@@ -71,7 +70,7 @@ def main() -> None:
     args = ap.parse_args()
     threads = default_threads(args.threads)
     names = args.preset.split(",") if args.preset else list(PRESETS)
-    robot = build_normalized_robot(load_grammar().derive(parse_rule_sequence(FLAT_DESIGN)))
+    robot = build_normalized_robot(load_grammar().derive(README_DESIGNS["Flat"]))
     pre = presimulate(robot)
     task = get_task("flat")
     print(f"machine: {os.cpu_count()} cores ({platform.processor() or platform.machine()}); "
