@@ -162,7 +162,9 @@ def check_configs(out: Path, grid: list[tuple[str, dict]]) -> None:
                                sort_keys=True) + "\n")
 
 
-def summarise(rows: list[dict], grid: list[tuple[str, dict]]) -> list[Point]:
+def summarise(rows: list[dict], grid: list[tuple[str, dict]],
+              tasks: tuple[str, ...]) -> list[Point]:
+    """Each configuration's point; ``tasks`` are those compared (:func:`compared_tasks`)."""
     total = len(workload())
     points = []
     for name, _ in grid:
@@ -178,7 +180,6 @@ def summarise(rows: list[dict], grid: list[tuple[str, dict]]) -> list[Point]:
                             float(np.mean([int(r["physics_steps"]) for r in mine])),
                             float(np.mean([float(r["seconds"]) for r in mine])), per_task,
                             len(mine) == total))
-    tasks = compared_tasks(rows)
     per_cell = len(DESIGNS) * len(SEEDS)
     marked = []
     for p in points:
@@ -339,10 +340,11 @@ def main() -> None:
                     w.writerow(row)
                     f.flush()
                     rows.append({k: str(v) for k, v in row.items()})
-            points = summarise(rows, GRID)
-            write_tables(out, points, GRID, compared_tasks(rows))
-            plot(out, points, compared_tasks(rows))
-    for p in summarise(rows, GRID):
+            compared = compared_tasks(rows)
+            points = summarise(rows, GRID, compared)
+            write_tables(out, points, GRID, compared)
+            plot(out, points, compared)
+    for p in summarise(rows, GRID, compared_tasks(rows)):
         print(f"{p.name:24s} reward {p.mean_reward:7.3f}  steps {p.steps:12,.0f}  "
               f"{p.seconds:6.2f} s/eval  {'*' if p.non_dominated else ' '}"
               f"{'' if p.complete else f' (partial: {p.evaluations} evaluations)'}")
