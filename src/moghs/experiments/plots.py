@@ -299,7 +299,7 @@ def plot_comparison(fronts: dict[str, np.ndarray], reference: np.ndarray, object
 
 def plot_hypervolume(curves: dict[str, Sequence[np.ndarray]], out_stem: str | Path,
                      title: str = "", ylabel: str = "hypervolume") -> list[Path]:
-    """Hypervolume against episode per algorithm: the mean over seeds and a min–max band.
+    """Hypervolume against evaluations per algorithm: the mean over seeds and a min–max band.
 
     The band is min..max over seeds rather than mean ± std: with the 3–5
     seeds of a comparison the std is a poor estimate, while the range shows
@@ -316,7 +316,7 @@ def plot_hypervolume(curves: dict[str, Sequence[np.ndarray]], out_stem: str | Pa
         for i, a in enumerate(arrs):
             if a.ndim != 1:
                 raise ValueError(f"curves[{label!r}][{i}]: expected a 1-D array (hypervolume "
-                                 f"per episode) per seed, got shape {a.shape}")
+                                 f"after each evaluation) per seed, got shape {a.shape}")
         data[str(label)] = [a for a in arrs if len(a)]
     styles = _styles(list(data))
 
@@ -337,7 +337,7 @@ def plot_hypervolume(curves: dict[str, Sequence[np.ndarray]], out_stem: str | Pa
         for a in arrs:
             if len(a) > common:  # start at the last common episode so the line joins up
                 ax.plot(np.arange(common, len(a) + 1), a[common - 1:], color=colour, lw=0.8, alpha=0.6)
-    ax.set_xlabel("episode")
+    ax.set_xlabel("evaluations (one per episode where --batch is 1)")
     ax.set_ylabel(_wrap(ylabel))
     ax.grid(alpha=0.3)
     fig.legend(loc="outside right upper", fontsize="small",

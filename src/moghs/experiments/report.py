@@ -251,8 +251,9 @@ def _figures_html(plots: list[Plot], src: Source, out: Path) -> str:
         "parallel": (f"The same fronts in parallel coordinates: one line per design across all "
                      f"{m} objectives, each axis from its minimum to its maximum.",
                      "Pareto fronts in parallel coordinates"),
-        "hv": ("Hypervolume (reference point: origin) after each episode: mean and min–max "
-               "over seeds.", "hypervolume against episodes"),
+        "hv": ("Hypervolume (reference point: origin) after each evaluation (each episode where "
+               "a run evaluates one design per episode): mean and min–max over seeds.",
+               "hypervolume against evaluations"),
     }
     html_ = []
     for fig in plots:

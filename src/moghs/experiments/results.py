@@ -241,7 +241,7 @@ class MetricsResult:
     runs: tuple[RunMetrics, ...]
     summary: dict[str, AlgorithmSummary]  # in the order of the experiment's algorithms
     missing: tuple[str, ...]
-    hv_curves: dict[str, dict[int, np.ndarray]]  # algorithm -> seed -> HV after each episode
+    hv_curves: dict[str, dict[int, np.ndarray]]  # algorithm -> seed -> HV after each evaluation
     evaluator: str = "tasks"
     current_world_version: int = UNRECORDED_WORLD_VERSION
 
