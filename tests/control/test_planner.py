@@ -72,7 +72,7 @@ class RecordingRunner:
     """A ``mujoco.rollout.Rollout`` that keeps the start state and controls of every call."""
 
     def __init__(self, nthread=None):
-        self.inner, self.calls = mj_rollout.Rollout(nthread=nthread), []
+        self.inner, self.calls, self.timesteps = mj_rollout.Rollout(nthread=nthread), [], []
 
     def __enter__(self):
         self.inner.__enter__()
@@ -83,6 +83,7 @@ class RecordingRunner:
 
     def rollout(self, model, datas, initial_state, control, initial_warmstart=None):
         self.calls.append((initial_state.copy(), control.copy()))
+        self.timesteps.append(model.opt.timestep)
         return self.inner.rollout(model, datas, initial_state, control,
                                   initial_warmstart=initial_warmstart)
 
@@ -214,6 +215,93 @@ def test_every_update_is_one_rollout_and_the_steps_match_the_formula(biped, runn
     steps = 6 * H * k + math.ceil(L / R) * 4 * H * k + L * k
     assert ep.physics_steps == physics_steps_per_evaluation(cfg, H) == steps
     assert ep.inputs.shape == (L, biped.dof) and ep.rewards.shape == (L * k,)
+
+
+@pytest.mark.parametrize("options", [{"plan_timestep": 2}, {"plan_timestep": 4},
+                                     {"plan_timestep": 2, "replan": 2, "sampler": "ps"}], ids=_name)
+def test_a_coarse_planning_model_rolls_out_the_same_time_in_fewer_steps(biped, runners, options):
+    cfg = PlannerConfig(**BASE, **options)
+    world, fn = task_world("flat", biped)
+    ep = plan_episode(world, fn, cfg, cfg.horizon, seed=0, threads=1)
+    assert ep.valid, ep.reason
+    dt, p, H, k = world.model.opt.timestep, cfg.plan_timestep, cfg.horizon, cfg.interval
+    calls, timesteps = runners[0].calls, runners[0].timesteps
+    assert timesteps == [p * dt] * len(calls) == [p * dt] * updates_per_episode(cfg)
+    assert world.model.opt.timestep == dt  # the world itself is untouched
+    # a plan's control step is interval / p coarse steps, each holding that step's input
+    assert [c[1].shape for c in calls] == [(6, H * k // p, biped.dof)] + \
+        [(4, H * k // p, biped.dof)] * (len(calls) - 1)
+    per_step = calls[1][1].reshape(4, H, k // p, biped.dof)
+    assert np.array_equal(per_step, np.repeat(per_step[:, :, :1], k // p, axis=2))
+    rollouts = cfg.first_samples + (updates_per_episode(cfg) - 1) * cfg.samples
+    assert ep.physics_steps == physics_steps_per_evaluation(cfg, H) == \
+        rollouts * H * k // p + cfg.episode_len * k
+    # the main simulation, whose rewards are reported, keeps the world's step
+    assert ep.rewards.shape == (cfg.episode_len * k,)
+    assert ep.physics_steps < physics_steps_per_evaluation(PlannerConfig(**BASE), H)
+
+
+class ConstantReward:
+    needs_sensors = False
+
+    def __call__(self, states, sensors):
+        return np.ones(states.shape[:2])
+
+
+class KeepPlan:
+    """An update rule that records the returns it is given and keeps the plan."""
+    keeps_nominal = False
+
+    def __init__(self):
+        self.returns = []
+
+    def choose(self, params, returns):
+        self.returns.append(returns.copy())
+        return None
+
+
+def test_a_coarse_rollouts_returns_keep_their_scale(biped):
+    """A coarse step stands for plan_timestep fine ones, so a constant reward earns the same
+    return at every plan_timestep (MPPI's temperature keeps its meaning)."""
+    world, _ = task_world("flat", biped)
+    got = {}
+    for p in (1, 2, 4):
+        cfg = PlannerConfig(**BASE, plan_timestep=p)
+        rule = KeepPlan()
+        with mj_rollout.Rollout(nthread=1) as runner:
+            planner = SamplingPlanner(world, ConstantReward(), cfg, cfg.horizon, 0, runner, 1,
+                                      rule=rule)
+            data = world.initial_data()
+            planner.update(world.get_state(data), data.qacc_warmstart, 3)
+        got[p] = rule.returns[0]
+    expected = np.repeat(cfg.gamma ** np.arange(cfg.horizon), cfg.interval).sum()
+    for p, returns in got.items():
+        np.testing.assert_allclose(returns, expected, rtol=1e-12, err_msg=f"plan_timestep {p}")
+
+
+def test_the_planning_model_is_a_coarser_copy_of_the_same_servo(flat_design):
+    """The coarse model is a copy (the world's model keeps its step) with the same motor
+    gains, so the same inputs move the joints about as the world does."""
+    world, _ = task_world("flat", *flat_design)
+    assert planner_mod.planning_model(world.model, 1) is world.model
+    coarse = planner_mod.planning_model(world.model, 2)
+    assert coarse is not world.model
+    assert coarse.opt.timestep == 2 * world.model.opt.timestep
+    assert world.model.opt.timestep == pytest.approx(1 / 240)
+    np.testing.assert_array_equal(coarse.actuator_gainprm, world.model.actuator_gainprm)
+    np.testing.assert_array_equal(coarse.actuator_biasprm, world.model.actuator_biasprm)
+    data = world.initial_data()
+    state = world.get_state(data)
+    rng = np.random.default_rng(0)
+    u = np.repeat(rng.normal(0.0, 0.3, (1, 8, world.dof)), 16, axis=1)  # 8 control steps
+    fine, _ = mj_rollout.rollout(world.model, mujoco.MjData(world.model), state[None], u)
+    half, _ = mj_rollout.rollout(coarse, mujoco.MjData(coarse), state[None], u[:, ::2])
+    q_fine, q_half = world.joint_positions(fine[0, 1::2]), world.joint_positions(half[0])
+    moved = np.abs(q_fine - world.joint_positions(state[None])).max()
+    assert moved > 0.1  # the joints really move
+    assert np.abs(q_half - q_fine).max() < 0.2 * moved
+    np.testing.assert_allclose(half[0, -1, world.offsets["time"]],
+                               fine[0, -1, world.offsets["time"]], rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("options", [{}, {"replan": 2, "knots": 3, "interpolation": "cubic",

@@ -106,6 +106,9 @@ def test_options_from_strings():
     ({"knots": "5", "interpolation": "zero"}, ["knots", "horizon"]),  # tiny's horizon is 4
     ({"replan": "0"}, ["replan"]), ({"replan": "-1"}, ["replan"]),
     ({"replan": "5"}, ["replan", "horizon"]),
+    ({"plan_timestep": "0"}, ["plan_timestep"]), ({"plan_timestep": "-2"}, ["plan_timestep"]),
+    ({"plan_timestep": "3"}, ["plan_timestep", "interval"]),  # 16 physics steps per control step
+    ({"plan_timestep": "2", "interval": "5"}, ["plan_timestep", "interval"]),
 ])
 def test_bad_option_values_are_errors_naming_the_fields(overrides, fields):
     with pytest.raises(ConfigError) as err:
@@ -132,7 +135,8 @@ def test_options_that_would_be_ignored_are_errors_naming_both_fields(overrides, 
 
 @pytest.mark.parametrize("field, value", [
     ("sampler", 3), ("sampler", None), ("interpolation", 1), ("knots", 2.0), ("knots", True),
-    ("replan", 1.0), ("replan", True), ("elites", 1.5),
+    ("replan", 1.0), ("replan", True), ("elites", 1.5), ("plan_timestep", 2.0),
+    ("plan_timestep", True),
 ])
 def test_wrong_option_types_in_python_are_errors_naming_the_field(field, value):
     extra = {"sampler": "cem"} if field == "elites" else {}

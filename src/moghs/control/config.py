@@ -41,6 +41,16 @@ class PlannerConfig:
       (zero-order hold), ``"linear"`` or ``"cubic"`` (see ``moghs.control.interpolation``).
     - ``replan``: control steps run from one plan before the next update (1 = every
       step, the original); at most the horizon, as a plan has no inputs beyond it.
+    - ``plan_timestep``: the planner's rollouts integrate with a timestep this many
+      times the world's (1, the original: the same model as the main simulation), so
+      a control step of the plan is ``interval / plan_timestep`` physics steps and a
+      rollout costs that much less; ``interval`` must be a multiple of it. The joint
+      motors keep their continuous-time gains, so the planning model is the same ODE
+      integrated more coarsely; contacts are softened where the timestep exceeds half
+      their time constant (MuJoCo's safe solref). Rewards of a coarse rollout are
+      weighted by ``plan_timestep`` so that returns, and with them MPPI's temperature,
+      keep their scale. Only the planner's predictions change: the main simulation,
+      whose rewards are reported, always runs at the world's own timestep.
 
     ``kappa`` is the MPPI temperature and must stay at its default with the other samplers.
     Options that need the horizon (``knots``, ``replan``) are checked against it here
@@ -62,6 +72,7 @@ class PlannerConfig:
     interpolation: str | None = None
     replan: int = 1
     horizon_scale: float = 1.0
+    plan_timestep: int = 1
 
     def __post_init__(self):
         # Every field is checked: a NaN kappa or a negative std was accepted before and
@@ -134,6 +145,11 @@ class PlannerConfig:
                                   f"(those sample with field 'warm_start_std'); leave it at "
                                   f"{_DEFAULT_HISTORY_STD}")
         _whole("replan", self.replan, 1)
+        _whole("plan_timestep", self.plan_timestep, 1)
+        if self.interval % self.plan_timestep:
+            raise ConfigError(f"field 'plan_timestep' ({self.plan_timestep}) must divide field "
+                              f"'interval' ({self.interval}): a control step of the plan is a "
+                              f"whole number of coarse physics steps")
         if self.horizon is not None:
             self.check_horizon(self.horizon)
 
@@ -173,7 +189,7 @@ def physics_steps_per_evaluation(config: PlannerConfig, horizon: int | None = No
     """Physics steps of one full planned episode (``Episode.physics_steps``) for a
     reward without sensors, with ``horizon`` (default: ``config.horizon``):
 
-        first_samples·H·interval + ⌈episode_len / replan⌉·samples·H·interval
+        (first_samples + ⌈episode_len / replan⌉·samples)·H·(interval / plan_timestep)
         + episode_len·interval
 
     A reward that needs sensors adds one step per planner rollout (first_samples +
@@ -185,7 +201,7 @@ def physics_steps_per_evaluation(config: PlannerConfig, horizon: int | None = No
         raise ConfigError("the horizon is needed to count physics steps: field 'horizon' is "
                           "None (the task's own) and none was given")
     config.check_horizon(horizon)
-    rollout = horizon * config.interval
+    rollout = horizon * (config.interval // config.plan_timestep)
     later = updates_per_episode(config) - 1
     return (config.first_samples * rollout + later * config.samples * rollout
             + config.episode_len * config.interval)

@@ -24,6 +24,7 @@ operations on the whole batch, so its cost stays small next to the physics.
 
 from __future__ import annotations
 
+import copy
 from abc import ABC, abstractmethod
 from typing import Callable
 
@@ -75,22 +76,25 @@ class SamplingPlanner(Planner):
         self.horizon, self.seed, self.runner = horizon, seed, runner
         self.inputs = inputs if inputs is not None else make_inputs(config, world.dof, horizon)
         self.rule = rule if rule is not None else make_update_rule(config)
-        self.datas = [mujoco.MjData(world.model) for _ in range(threads)]
+        self.model = planning_model(world.model, config.plan_timestep)
+        self.datas = [mujoco.MjData(self.model) for _ in range(threads)]
         self.updates = 0
         self.physics_steps = 0
+        self._substeps = config.interval // config.plan_timestep  # per control step of the plan
         discount = config.gamma ** np.arange(horizon)
-        self._discount = np.repeat(discount, config.interval)  # per physics step
+        # per physics step of a rollout; a coarse step stands for plan_timestep fine ones
+        self._discount = np.repeat(discount, self._substeps) * config.plan_timestep
 
     def nominal_inputs(self) -> np.ndarray:
         """The current plan as inputs [dof, H], one per control step of the horizon."""
         return self.inputs.inputs(self.inputs.nominal)
 
     def update(self, state, warmstart, n):
-        cfg, model = self.config, self.world.model
+        model = self.model
         rng = np.random.default_rng([self.seed, self.updates])
         params = self.inputs.sample(n, rng, self.rule.keeps_nominal)  # [n, dof, P]
         x = self.inputs.inputs(params)  # [n, dof, H]
-        ctrl = np.repeat(x.transpose(0, 2, 1), cfg.interval, axis=1)  # [n, H*interval, dof]
+        ctrl = np.repeat(x.transpose(0, 2, 1), self._substeps, axis=1)  # [n, H*substeps, dof]
         steps = ctrl.shape[1]
         if self.reward_fn.needs_sensors:
             ctrl = np.concatenate([ctrl, ctrl[:, -1:]], axis=1)  # one extra step: post-step sensors
@@ -102,13 +106,25 @@ class SamplingPlanner(Planner):
         rewards = self.reward_fn(states[:, :steps], post_sens)  # [n, steps]
         returns = rewards @ self._discount
         returns[~np.isfinite(returns)] = -np.inf
-        returns[stalled(self.world, states, state[self.world.offsets["time"]])] = -np.inf
+        returns[stalled(self.world, states, state[self.world.offsets["time"]],
+                        model.opt.timestep)] = -np.inf
         chosen = self.rule.choose(params, returns)
         if chosen is not None:  # None: every sample blew up, keep the current plan
             self.inputs.nominal = chosen
 
     def advance(self):
         return self.inputs.advance()
+
+
+def planning_model(model: mujoco.MjModel, factor: int) -> mujoco.MjModel:
+    """The model a planner rolls out: the world's own, or a copy whose timestep is
+    ``factor`` times longer (``PlannerConfig.plan_timestep``). Gains are forces per unit
+    of state, so the motors stay the same continuous-time servo."""
+    if factor == 1:
+        return model
+    coarse = copy.copy(model)
+    coarse.opt.timestep = model.opt.timestep * factor
+    return coarse
 
 
 def make_planner(world: World, reward_fn: RewardFn, config: PlannerConfig, horizon: int,

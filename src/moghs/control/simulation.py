@@ -93,12 +93,15 @@ _BAD_VALUE_WARNINGS = {
 }
 
 
-def stalled(world: World, states: np.ndarray, start_time: float) -> np.ndarray:
+def stalled(world: World, states: np.ndarray, start_time: float,
+            timestep: float | None = None) -> np.ndarray:
     """Rollouts whose clock stopped: ``mujoco.rollout`` stops integrating after a
-    warning and repeats the last state, which would otherwise look like a robot at rest."""
+    warning and repeats the last state, which would otherwise look like a robot at rest.
+    ``timestep``: the rollouts' own (a planner's coarser model), default the world's."""
+    dt = world.model.opt.timestep if timestep is None else timestep
     t = states[..., -1, world.offsets["time"]]
-    expected = start_time + states.shape[-2] * world.model.opt.timestep
-    return np.abs(t - expected) > 0.5 * world.model.opt.timestep
+    expected = start_time + states.shape[-2] * dt
+    return np.abs(t - expected) > 0.5 * dt
 
 
 def blow_up_reason(world: World, states: np.ndarray, data: mujoco.MjData | None = None) -> str | None:
