@@ -27,6 +27,7 @@ from mujoco import rollout
 from moghs.control import planner_preset
 from moghs.control.config import PRESETS
 from moghs.control.mppi import default_threads
+from moghs.control.planner import planning_model
 from moghs.grammar import load_grammar
 from moghs.grammar.examples import README_DESIGNS
 from moghs.robot import build_normalized_robot, presimulate
@@ -36,26 +37,28 @@ from moghs.tasks import get_task
 
 
 def raw_rollouts(world, threads: int, cfg, horizon: int, seed: int) -> tuple[int, float]:
-    """The planner's batch shapes with plain rollouts and no planner logic."""
+    """The planner's batch shapes with plain rollouts and no planner logic: its rollouts on
+    its own planning model (``plan_timestep``), the main simulation's on the world's."""
     model = world.model
+    plan_model = planning_model(model, cfg.plan_timestep)
+    substeps = cfg.interval // cfg.plan_timestep
     data0 = world.initial_data()
     state = world.get_state(data0)
     rng = np.random.default_rng(seed)
-    steps = horizon * cfg.interval
-    replan = getattr(cfg, "replan", 1)
-    shapes = [(cfg.first_samples, steps)]
+    steps = horizon * substeps
+    shapes = [(plan_model, cfg.first_samples, steps, substeps)]
     for j in range(cfg.episode_len):
-        if j % replan == 0:
-            shapes.append((cfg.samples, steps))
-        shapes.append((1, cfg.interval))
-    controls = {(n, s): np.repeat(rng.normal(0.0, 0.15, (n, s // cfg.interval, model.nu)), cfg.interval, axis=1)
-                for n, s in set(shapes)}
-    datas = [mujoco.MjData(model) for _ in range(threads)]
+        if j % cfg.replan == 0:
+            shapes.append((plan_model, cfg.samples, steps, substeps))
+        shapes.append((model, 1, cfg.interval, cfg.interval))
+    controls = {(n, s): np.repeat(rng.normal(0.0, 0.15, (n, s // k, model.nu)), k, axis=1)
+                for _, n, s, k in shapes}
+    datas = {id(m): [mujoco.MjData(m) for _ in range(threads)] for m in (model, plan_model)}
     total = 0
     with rollout.Rollout(nthread=threads) as runner:
         start = time.perf_counter()
-        for n, s in shapes:
-            runner.rollout(model, datas, state[None], controls[(n, s)],
+        for m, n, s, _ in shapes:
+            runner.rollout(m, datas[id(m)], state[None], controls[(n, s)],
                            initial_warmstart=data0.qacc_warmstart[None])
             total += n * s
         seconds = time.perf_counter() - start

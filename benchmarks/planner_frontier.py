@@ -71,12 +71,14 @@ INVALID_REWARD = -2.0  # SearchConfig.invalid_reward: what the search scores an 
 # Axes: sampler (MPPI, predictive sampling, CEM), samples per update (first update and
 # later ones), replan interval (control steps between updates), control
 # parameterisation (a knot per control step, or splines with few knots), horizon
-# (as a fraction of each task's own: 0.5 gives 8 control steps, 16 on the wall).
+# (as a fraction of each task's own: 0.5 gives 8 control steps, 16 on the wall), and the
+# planning model's timestep (``pt2``/``pt4``: rollouts at 2 or 4 times the world's step,
+# so at the same physics steps an update has 2 or 4 times the samples).
 GRID: list[tuple[str, dict]] = [
     ("paper", {}),
     ("mppi-s16-r2", dict(first_samples=32, samples=16, replan=2)),
-    ("mppi-s8-r1", dict(first_samples=32, samples=8)),  # the fast preset
-    ("mppi-s4-r1", dict(first_samples=16, samples=4)),  # the quick preset
+    ("mppi-s8-r1", dict(first_samples=32, samples=8)),  # the fast preset before plan_timestep
+    ("mppi-s4-r1", dict(first_samples=16, samples=4)),  # the quick preset before plan_timestep
     ("mppi-s32-r4", dict(first_samples=32, samples=32, replan=4)),
     ("ps-s16-r2", dict(sampler="ps", first_samples=32, samples=16, replan=2)),
     ("cem-s16-e4-r2", dict(sampler="cem", elites=4, first_samples=32, samples=16, replan=2)),
@@ -87,6 +89,13 @@ GRID: list[tuple[str, dict]] = [
     ("mppi-s8-h0.5-r4", dict(first_samples=16, samples=8, horizon_scale=0.5, replan=4)),
     ("mppi-s16-h0.5-r1", dict(first_samples=32, samples=16, horizon_scale=0.5)),
     ("mppi-s8-h0.5-r1", dict(first_samples=16, samples=8, horizon_scale=0.5)),
+    ("mppi-s16-pt2-r1", dict(first_samples=32, samples=16, plan_timestep=2)),
+    ("mppi-s32-pt4-r1", dict(first_samples=32, samples=32, plan_timestep=4)),  # fast
+    ("mppi-s8-pt2-r1", dict(first_samples=16, samples=8, plan_timestep=2)),
+    ("mppi-s4-pt2-r1", dict(first_samples=16, samples=4, plan_timestep=2)),  # quick
+    ("mppi-s16-pt4-h2-r1", dict(first_samples=32, samples=16, plan_timestep=4, horizon_scale=2.0)),
+    ("ps-s32-pt4-r1", dict(sampler="ps", first_samples=32, samples=32, plan_timestep=4)),
+    ("mppi-s64-pt4-r2", dict(first_samples=32, samples=64, plan_timestep=4, replan=2)),
 ]
 
 FIELDS = ["config", "design", "task", "seed", "reward", "valid", "reason", "physics_steps",
@@ -152,9 +161,12 @@ def check_configs(out: Path, grid: list[tuple[str, dict]]) -> None:
     if stored.get("world_version", WORLD_VERSION) != WORLD_VERSION:
         sys.exit(f"{out} holds evaluations of world version {stored['world_version']}, this is "
                  f"version {WORLD_VERSION}; use another --out")
+    defaults = dataclasses.asdict(PlannerConfig())
     for name, fields in now.items():
         old = stored.get("configs", {}).get(name)
-        if old is not None and old != fields:
+        # a field added to PlannerConfig since then, at its default, is the same planner
+        if old is not None and {**{k: v for k, v in defaults.items() if k not in old},
+                                **old} != fields:
             sys.exit(f"{out}: configuration '{name}' changed since its evaluations were made "
                      f"({old} -> {fields}); rename it or use another --out")
     merged = {**stored.get("configs", {}), **now}

@@ -62,12 +62,16 @@ def test_the_presets_are_the_original_planners():
     assert paper == PlannerConfig(first_samples=512, samples=64, horizon=None, interval=16,
                                   episode_len=128, kappa=1.0, gamma=0.99, history_std=0.05,
                                   warm_start_std=0.25, threads=0, sampler="mppi", elites=None,
-                                  knots=0, interpolation=None, replan=1)
+                                  knots=0, interpolation=None, replan=1, horizon_scale=1.0,
+                                  plan_timestep=1)
     assert PRESETS["tiny"] == dataclasses.replace(paper, first_samples=16, samples=16,
                                                   horizon=4, episode_len=16)
-    # fast and quick: the original's MPPI with fewer samples (the frontier's choice)
-    assert PRESETS["fast"] == dataclasses.replace(paper, first_samples=32, samples=8)
-    assert PRESETS["quick"] == dataclasses.replace(paper, first_samples=16, samples=4)
+    # fast and quick: the original's MPPI with fewer samples on a coarser planning model
+    # (the frontier's choice)
+    assert PRESETS["fast"] == dataclasses.replace(paper, first_samples=32, samples=32,
+                                                  plan_timestep=4)
+    assert PRESETS["quick"] == dataclasses.replace(paper, first_samples=16, samples=4,
+                                                   plan_timestep=2)
     assert set(PRESETS) == {"paper", "fast", "quick", "tiny"}
 
 
@@ -78,8 +82,8 @@ def test_fast_and_quick_fit_their_budgets():
         paper = physics_steps_per_evaluation(PRESETS["paper"], h)
         assert physics_steps_per_evaluation(PRESETS["fast"], h) <= paper / 8
         assert physics_steps_per_evaluation(PRESETS["quick"], h) <= paper / 16
-    assert physics_steps_per_evaluation(PRESETS["fast"], 16) == 272_384
-    assert physics_steps_per_evaluation(PRESETS["quick"], 16) == 137_216
+    assert physics_steps_per_evaluation(PRESETS["fast"], 16) == 266_240
+    assert physics_steps_per_evaluation(PRESETS["quick"], 16) == 69_632
 
 
 def test_options_from_strings():

@@ -233,17 +233,19 @@ def _choice(name: str, value, choices: tuple[str, ...]) -> None:
 
 PRESETS: dict[str, PlannerConfig] = {
     "paper": PlannerConfig(),
-    # A small planner for demos and CI: same algorithm, a fraction of the compute.
-    # Chosen from benchmarks/planner_frontier.py (results/planner-frontier/, world version 2):
-    # at a fixed budget of physics steps, few samples updated at every control step beat
-    # more samples updated every few steps, a shorter horizon, predictive sampling, CEM
-    # and cubic-spline knots.
-    # fast: the best of the frontier at <= 1/8 of paper's physics steps (272,384 per
-    # evaluation at horizon 16), for searches with planner objectives.
-    "fast": PlannerConfig(first_samples=32, samples=8),
-    # quick: for demos and CI; a full episode, 137,216 steps, and the README Flat design
-    # walks (2.2-4.8 m over seeds 0-2).
-    "quick": PlannerConfig(first_samples=16, samples=4),
+    # Cheaper planners: the same MPPI with fewer samples, chosen from
+    # benchmarks/planner_frontier.py (results/planner-frontier/, world version 2). At a fixed
+    # budget of physics steps, planning on a coarser model (plan_timestep) with more samples
+    # beat every other option of the grid; then few samples updated at every control step
+    # beat more samples updated every few steps, a shorter horizon, predictive sampling,
+    # CEM and cubic-spline knots.
+    # fast: the best of the frontier at <= 1/8 of paper's physics steps (266,240 per
+    # evaluation at horizon 16), for searches with planner objectives: 32 samples per
+    # update on a model with 4x the world's step.
+    "fast": PlannerConfig(first_samples=32, samples=32, plan_timestep=4),
+    # quick: for demos and CI; a full episode of 69,632 steps at horizon 16, on which the
+    # README Flat design walks.
+    "quick": PlannerConfig(first_samples=16, samples=4, plan_timestep=2),
     # tiny: a smoke test of the whole pipeline (16 control steps, horizon 4, 17,664 steps);
     # robots barely move. What `quick` was up to world version 1.
     "tiny": PlannerConfig(first_samples=16, samples=16, horizon=4, episode_len=16),
