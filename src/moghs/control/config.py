@@ -239,9 +239,12 @@ PRESETS: dict[str, PlannerConfig] = {
     # beat every other option of the grid; then few samples updated at every control step
     # beat more samples updated every few steps, a shorter horizon, predictive sampling,
     # CEM and cubic-spline knots.
-    # fast: the best of the frontier at <= 1/8 of paper's physics steps (266,240 per
-    # evaluation at horizon 16), for searches with planner objectives: 32 samples per
-    # update on a model with 4x the world's step.
+    # fast: for searches with planner objectives, the best MPPI of the frontier at <= 1/8
+    # of paper's physics steps (266,240 per evaluation at horizon 16): 32 samples per
+    # update on a model with 4x the world's step. Over the whole workload it scores 3.955
+    # (paper 4.562; most of the gap is spin, 2.03 against 4.02); predictive sampling with
+    # the same samples scores 3.965, the same within the seeds' noise, so the preset keeps
+    # the original's update.
     "fast": PlannerConfig(first_samples=32, samples=32, plan_timestep=4),
     # quick: for demos and CI; a full episode of 69,632 steps at horizon 16, on which the
     # README Flat design walks.
