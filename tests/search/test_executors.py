@@ -162,12 +162,18 @@ def test_runs_that_share_a_driver_take_turns_and_keep_their_torch_state():
 
     import torch
 
+    working: list[int] = []  # the runs doing driver work right now
+
     def draws(seed, turns=None):
         out, threads = [], []
         torch.manual_seed(seed)
         for _ in range(3):
+            working.append(seed)
+            time.sleep(0.005)  # driver work that takes a while: a second run would overlap
             out.append(torch.rand(2).tolist())
             threads.append(torch.get_num_threads())
+            assert working == [seed], f"run {seed} worked while {working} did"
+            working.remove(seed)
             if turns is not None:
                 with turns.away():
                     time.sleep(0.02)
@@ -175,13 +181,14 @@ def test_runs_that_share_a_driver_take_turns_and_keep_their_torch_state():
 
     alone = {seed: draws(seed)[0] for seed in (1, 2)}
     turns = Turns()
-    got, inside = {}, []
+    got, errors = {}, []
 
     def run(seed, threads):
-        with turns.turn(threads):
-            inside.append(seed)
-            got[seed] = draws(seed, turns)
-            assert inside.pop() == seed
+        try:
+            with turns.turn(threads):
+                got[seed] = draws(seed, turns)
+        except BaseException as exc:  # a thread's failure must fail the test
+            errors.append(exc)
 
     before = torch.get_num_threads()
     workers = [threading.Thread(target=run, args=a) for a in ((1, 1), (2, 0))]
@@ -190,6 +197,7 @@ def test_runs_that_share_a_driver_take_turns_and_keep_their_torch_state():
     for w in workers:
         w.join()
     torch.set_num_threads(before)
+    assert not errors, errors
     assert got[1][0] == alone[1] and got[2][0] == alone[2]
     assert got[1][1] == [1, 1, 1]
     assert got[2][1] == [os.cpu_count() or 1] * 3
