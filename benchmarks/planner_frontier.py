@@ -89,8 +89,8 @@ GRID: list[tuple[str, dict]] = [
     ("mppi-s8-h0.5-r4", dict(first_samples=16, samples=8, horizon_scale=0.5, replan=4)),
     ("mppi-s16-h0.5-r1", dict(first_samples=32, samples=16, horizon_scale=0.5)),
     ("mppi-s8-h0.5-r1", dict(first_samples=16, samples=8, horizon_scale=0.5)),
-    ("mppi-s16-pt2-r1", dict(first_samples=32, samples=16, plan_timestep=2)),
-    ("mppi-s32-pt4-r1", dict(first_samples=32, samples=32, plan_timestep=4)),  # fast
+    ("mppi-s16-pt2-r1", dict(first_samples=32, samples=16, plan_timestep=2)),  # fast
+    ("mppi-s32-pt4-r1", dict(first_samples=32, samples=32, plan_timestep=4)),
     ("mppi-s8-pt2-r1", dict(first_samples=16, samples=8, plan_timestep=2)),
     ("mppi-s4-pt2-r1", dict(first_samples=16, samples=4, plan_timestep=2)),  # quick
     ("mppi-s16-pt4-h2-r1", dict(first_samples=32, samples=16, plan_timestep=4, horizon_scale=2.0)),

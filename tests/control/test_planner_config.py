@@ -68,8 +68,8 @@ def test_the_presets_are_the_original_planners():
                                                   horizon=4, episode_len=16)
     # fast and quick: the original's MPPI with fewer samples on a coarser planning model
     # (the frontier's choice)
-    assert PRESETS["fast"] == dataclasses.replace(paper, first_samples=32, samples=32,
-                                                  plan_timestep=4)
+    assert PRESETS["fast"] == dataclasses.replace(paper, first_samples=32, samples=16,
+                                                  plan_timestep=2)
     assert PRESETS["quick"] == dataclasses.replace(paper, first_samples=16, samples=4,
                                                    plan_timestep=2)
     assert set(PRESETS) == {"paper", "fast", "quick", "tiny"}
@@ -82,7 +82,7 @@ def test_fast_and_quick_fit_their_budgets():
         paper = physics_steps_per_evaluation(PRESETS["paper"], h)
         assert physics_steps_per_evaluation(PRESETS["fast"], h) <= paper / 8
         assert physics_steps_per_evaluation(PRESETS["quick"], h) <= paper / 16
-    assert physics_steps_per_evaluation(PRESETS["fast"], 16) == 266_240
+    assert physics_steps_per_evaluation(PRESETS["fast"], 16) == 268_288
     assert physics_steps_per_evaluation(PRESETS["quick"], 16) == 69_632
 
 

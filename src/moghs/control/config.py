@@ -239,13 +239,13 @@ PRESETS: dict[str, PlannerConfig] = {
     # beat every other option of the grid; then few samples updated at every control step
     # beat more samples updated every few steps, a shorter horizon, predictive sampling,
     # CEM and cubic-spline knots.
-    # fast: for searches with planner objectives, the best MPPI of the frontier at <= 1/8
-    # of paper's physics steps (266,240 per evaluation at horizon 16): 32 samples per
-    # update on a model with 4x the world's step. Over the whole workload it scores 3.955
-    # (paper 4.562; most of the gap is spin, 2.03 against 4.02); predictive sampling with
-    # the same samples scores 3.965, the same within the seeds' noise, so the preset keeps
-    # the original's update.
-    "fast": PlannerConfig(first_samples=32, samples=32, plan_timestep=4),
+    # fast: for searches with planner objectives, the best of the frontier's whole workload
+    # at <= 1/8 of paper's physics steps (268,288 per evaluation at horizon 16): 16 samples
+    # per update on a model with 2x the world's step (contacts exactly the world's). It
+    # scores 3.973 over the workload (paper 4.562; most of the gap is spin, 2.17 against
+    # 4.02); 32 samples at 4x the step (3.955, MPPI; 3.965, predictive sampling) are the
+    # same within the seeds' noise; the old fast, 8 samples at the world's step, 3.737.
+    "fast": PlannerConfig(first_samples=32, samples=16, plan_timestep=2),
     # quick: for demos and CI; a full episode of 69,632 steps at horizon 16, on which the
     # README Flat design walks.
     "quick": PlannerConfig(first_samples=16, samples=4, plan_timestep=2),
