@@ -96,7 +96,7 @@ def main(argv=None) -> int:
     labels = {b: f"B = {b}" for b in curves}
     paths = plot_hypervolume({labels[b]: list(c.values()) for b, c in curves.items()},
                              args.out / "hypervolume",
-                             f"What batching costs the search: {'; '.join(sorted(what))}",
+                             "Hypervolume against evaluations, by designs per episode B",
                              HV_LABEL)
     rows = []
     base = curves.get(1)

@@ -341,7 +341,7 @@ def plot_hypervolume(curves: dict[str, Sequence[np.ndarray]], out_stem: str | Pa
     ax.set_ylabel(_wrap(ylabel))
     ax.grid(alpha=0.3)
     fig.legend(loc="outside right upper", fontsize="small",
-               title="line: mean\nband: min–max\nover common episodes", title_fontsize="x-small")
+               title="line: mean\nband: min–max\nover common evaluations", title_fontsize="x-small")
     fig.suptitle(textwrap.fill(title or "Hypervolume", 80))
     return _save(fig, out_stem)
 
