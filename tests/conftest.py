@@ -7,6 +7,7 @@ tests read it from there and skip when it is not present.
 
 from __future__ import annotations
 
+import sqlite3
 from pathlib import Path
 
 import pytest
@@ -61,3 +62,14 @@ def terrestrial():
     """The built-in ``terrestrial`` grammar (RoboGrammar's apr30)."""
     from moghs.grammar import load_grammar
     return load_grammar("terrestrial")
+
+
+def stored_evaluations(run_dir) -> list[tuple]:
+    """A run's stored evaluations in order, (episode, slot, design_key, rules, seeds,
+    rewards) each: what two runs that should evaluate the same designs are compared on."""
+    conn = sqlite3.connect(Path(run_dir) / "run.sqlite")
+    try:
+        return conn.execute("SELECT episode, slot, design_key, rules, seeds, rewards "
+                            "FROM evaluations ORDER BY episode, slot").fetchall()
+    finally:
+        conn.close()

@@ -9,23 +9,14 @@ from __future__ import annotations
 import csv
 import json
 import os
-import sqlite3
 
 import pytest
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch is first imported, if it is not yet
 
 from cli_helpers import SEARCH, TINY, assert_one_line_error, run  # noqa: E402
+from conftest import stored_evaluations  # noqa: E402
 
-
-
-def evaluations(path):
-    conn = sqlite3.connect(path / "run.sqlite")
-    try:
-        return conn.execute("SELECT episode, slot, design_key, rules, seeds, rewards "
-                            "FROM evaluations ORDER BY episode, slot").fetchall()
-    finally:
-        conn.close()
 
 
 @pytest.fixture(autouse=True)
@@ -83,7 +74,7 @@ def test_a_batched_search_and_its_resume(capsys, in_tmp_dir):
     code, out, err = run(capsys, *SEARCH, "--episodes", 5, "--batch", 4, "--out", "straight")
     assert code == 0, err
     assert "5 episodes (20 evaluations)" in out
-    straight = evaluations(in_tmp_dir / "straight")
+    straight = stored_evaluations(in_tmp_dir / "straight")
     assert [(e, s) for e, s, *_ in straight] == [(e, s) for e in range(5) for s in range(4)]
     assert all(len({k for e, _, k, *_ in straight if e == ep}) == 4 for ep in range(5))
 
@@ -110,7 +101,7 @@ def test_a_batched_search_and_its_resume(capsys, in_tmp_dir):
     code, out, err = run(capsys, "resume", in_tmp_dir / "cut", "--quiet")
     assert code == 0, err
     assert "5 episodes (20 evaluations)" in out
-    cut = evaluations(in_tmp_dir / "cut")
+    cut = stored_evaluations(in_tmp_dir / "cut")
     assert [row[:5] for row in cut] == [row[:5] for row in straight]
     assert [json.loads(row[5]) for row in cut] == [json.loads(row[5]) for row in straight]
 
@@ -133,7 +124,7 @@ def test_a_batched_compare_skips_what_takes_no_batch_and_resumes_with_its_batch(
     spec = json.loads((in_tmp_dir / "e" / "compare.json").read_text())
     assert spec["batch"] == 3
     for name in ("random-s0", "moghs-s0"):
-        rows = evaluations(in_tmp_dir / "e" / "runs" / name)
+        rows = stored_evaluations(in_tmp_dir / "e" / "runs" / name)
         assert [(e, s) for e, s, *_ in rows] == [(e, s) for e in range(2) for s in range(3)]
     assert not (in_tmp_dir / "e" / "runs" / "nsga2-s0").exists()
     code, out, err = run(capsys, "compare", "--resume", in_tmp_dir / "e", "--quiet")

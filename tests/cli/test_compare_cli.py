@@ -18,29 +18,12 @@ import pytest
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch is first imported, if it is not yet
 
+from cli_helpers import TINY, assert_one_line_error, run  # noqa: E402
 from moghs.cli.main import main  # noqa: E402
 from moghs.experiments.combos import COMBOS  # noqa: E402
 
-TINY = ["--set", "opt_iter=1", "--set", "num_samples=2", "--set", "batch_size=4",
-        "--set", "torch_threads=1", "--workers", "1"]
 MOCK = ["compare", "--combo", "mock_a,mock_b,mock_c", "--mock", "--algos", "random,moghs,ghs",
         "--episodes", "3", "--seeds", "2", *TINY, "--quiet"]
-
-
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def assert_one_line_error(code, out, err, *fragments):
-    assert code == 2, (code, out, err)
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("moghs: error:"), err
-    assert "Traceback" not in err
-    for frag in fragments:
-        assert frag in lines[0], (frag, lines[0])
 
 
 @pytest.fixture(autouse=True)
@@ -90,7 +73,7 @@ def experiment(tmp_path_factory):
 def test_compare_bad_input(capsys, in_tmp_dir, argv, fragments):
     out_dir = in_tmp_dir / "exp-out"
     code, out, err = run(capsys, "compare", *argv, "--out", out_dir, "--quiet")
-    assert_one_line_error(code, out, err, *fragments)
+    assert_one_line_error(code, err, *fragments)
     assert not out_dir.exists()
     assert list(in_tmp_dir.iterdir()) == []  # nothing anywhere (no default exp/ either)
 
@@ -99,17 +82,17 @@ def test_compare_out_not_empty(capsys, in_tmp_dir):
     (in_tmp_dir / "busy").mkdir()
     (in_tmp_dir / "busy" / "mine.txt").write_text("x")
     code, out, err = run(capsys, *MOCK, "--out", in_tmp_dir / "busy")
-    assert_one_line_error(code, out, err, "not an empty directory", "--out")
+    assert_one_line_error(code, err, "not an empty directory", "--out")
     assert [p.name for p in (in_tmp_dir / "busy").iterdir()] == ["mine.txt"]
 
 
 def test_compare_resume_non_experiment_dir(capsys, in_tmp_dir):
     (in_tmp_dir / "plain").mkdir()
     code, out, err = run(capsys, "compare", "--resume", in_tmp_dir / "plain", "--quiet")
-    assert_one_line_error(code, out, err, "is not an experiment directory", "compare.json")
+    assert_one_line_error(code, err, "is not an experiment directory", "compare.json")
     assert list((in_tmp_dir / "plain").iterdir()) == []
     code, out, err = run(capsys, "compare", "--resume", in_tmp_dir / "missing", "--quiet")
-    assert_one_line_error(code, out, err, "is not an experiment directory")
+    assert_one_line_error(code, err, "is not an experiment directory")
     assert not (in_tmp_dir / "missing").exists()
 
 
@@ -118,7 +101,7 @@ def test_compare_resume_with_combo_or_out(capsys, in_tmp_dir, experiment, extra)
     exp_dir = experiment[0]
     before = sorted(p.name for p in exp_dir.iterdir())
     code, out, err = run(capsys, "compare", "--resume", exp_dir, *extra, "--quiet")
-    assert_one_line_error(code, out, err, "--resume DIR continues an experiment", "leave out --combo")
+    assert_one_line_error(code, err, "--resume DIR continues an experiment", "leave out --combo")
     assert sorted(p.name for p in exp_dir.iterdir()) == before
     assert list(in_tmp_dir.iterdir()) == []
 
@@ -126,15 +109,15 @@ def test_compare_resume_with_combo_or_out(capsys, in_tmp_dir, experiment, extra)
 def test_compare_existing_experiment_points_to_resume(capsys, experiment):
     exp_dir = experiment[0]
     code, out, err = run(capsys, *MOCK, "--out", exp_dir)
-    assert_one_line_error(code, out, err, "already holds an experiment",
+    assert_one_line_error(code, err, "already holds an experiment",
                           f"moghs compare --resume {exp_dir}")
 
 
 def test_metrics_bad_input(capsys, in_tmp_dir):
     code, out, err = run(capsys, "metrics", in_tmp_dir)
-    assert_one_line_error(code, out, err, "is not an experiment directory")
+    assert_one_line_error(code, err, "is not an experiment directory")
     code, out, err = run(capsys, "metrics", in_tmp_dir / "missing", "--json")
-    assert_one_line_error(code, out, err, "is not an experiment directory")
+    assert_one_line_error(code, err, "is not an experiment directory")
     assert out == ""
 
 

@@ -20,6 +20,7 @@ import pytest
 
 from cli_helpers import SEARCH, run
 from cli_helpers import assert_one_line_error as one_line_error
+from conftest import stored_evaluations
 from moghs.cli.main import main
 from moghs.experiments.store import RunStore
 from moghs.search import SearchSettings, build, run_search
@@ -113,15 +114,8 @@ def test_a_full_disk_stops_the_search_with_one_line_and_it_resumes_exactly(capsy
     assert code == 0, err
     assert main([*SEARCH, "--episodes", str(budget), "--out", str(tmp_path / "straight")]) == 0
 
-    def rows(path):
-        conn = sqlite3.connect(path / "run.sqlite")
-        try:
-            return conn.execute("SELECT episode, design_key, rules, rewards, seeds FROM evaluations "
-                                "ORDER BY episode").fetchall()
-        finally:
-            conn.close()
-    assert len(rows(run_dir)) == budget
-    assert rows(run_dir) == rows(tmp_path / "straight")
+    assert len(stored_evaluations(run_dir)) == budget
+    assert stored_evaluations(run_dir) == stored_evaluations(tmp_path / "straight")
 
 
 @pytest.fixture

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from moghs.cli.main import main
+from cli_helpers import assert_one_line_error, run
 
 DB = "run.sqlite"
 ENV = dict(os.environ, OMP_WAIT_POLICY="PASSIVE")
@@ -41,26 +41,10 @@ def run_cli(*args, timeout=300) -> subprocess.CompletedProcess:
                           timeout=timeout)
 
 
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
 def snapshot(path: Path) -> dict[str, bytes]:
     """Every file of a directory with its bytes; SQLite's transient -wal/-shm excluded."""
     return {str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*"))
             if p.is_file() and not p.name.endswith(("-wal", "-shm"))}
-
-
-def assert_one_line_error(code, out, err, *fragments):
-    assert code == 2, (code, out, err)
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("moghs: error:"), err
-    assert "Traceback" not in err
-    for frag in fragments:
-        assert frag in lines[0], (frag, lines[0])
 
 
 def db_rows(path: Path, sql: str):
@@ -145,48 +129,48 @@ def test_resume_of_a_complete_run_is_a_no_op(finished_run, capsys):
 
 def test_unknown_algorithm(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    result = run(capsys, "search", "--algo", "nope", "--tasks", "design,height", "--episodes", 3,
+    code, _, err = run(capsys, "search", "--algo", "nope", "--tasks", "design,height", "--episodes", 3,
                  "--mock", "--out", tmp_path / "r")
-    assert_one_line_error(*result, "unknown algorithm", "nope")
+    assert_one_line_error(code, err, "unknown algorithm", "nope")
     assert not (tmp_path / "r").exists() and not (tmp_path / "runs").exists()
 
 
 def test_unknown_task(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    result = run(capsys, "search", "--algo", "moghs", "--tasks", "design,nosuchtask",
+    code, _, err = run(capsys, "search", "--algo", "moghs", "--tasks", "design,nosuchtask",
                  "--episodes", 3, "--out", tmp_path / "r")
-    assert_one_line_error(*result, "nosuchtask")
+    assert_one_line_error(code, err, "nosuchtask")
     assert not (tmp_path / "r").exists() and not (tmp_path / "runs").exists()
 
 
 def test_zero_episodes(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    result = run(capsys, "search", "--algo", "moghs", "--tasks", "design,height", "--episodes", 0,
+    code, _, err = run(capsys, "search", "--algo", "moghs", "--tasks", "design,height", "--episodes", 0,
                  "--mock", "--out", tmp_path / "r")
-    assert_one_line_error(*result, "episodes")
+    assert_one_line_error(code, err, "episodes")
     assert not (tmp_path / "r").exists()
 
 
 def test_ghs_weight_of_wrong_length(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    result = run(capsys, "search", "--algo", "ghs", "--tasks", "design,height", "--set",
+    code, _, err = run(capsys, "search", "--algo", "ghs", "--tasks", "design,height", "--set",
                  "weight=1,2,3", "--out", tmp_path / "r")
-    assert_one_line_error(*result, "weight")
+    assert_one_line_error(code, err, "weight")
     assert not (tmp_path / "r").exists()
 
 
 def test_ghs_two_tasks_without_weight(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    result = run(capsys, "search", "--algo", "ghs", "--tasks", "design,height", "--mock",
+    code, _, err = run(capsys, "search", "--algo", "ghs", "--tasks", "design,height", "--mock",
                  "--out", tmp_path / "r")
-    assert_one_line_error(*result, "one objective")
+    assert_one_line_error(code, err, "one objective")
 
 
 def test_unknown_setting(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    result = run(capsys, "search", "--tasks", "design,height", "--mock", "--set", "nosuch=1",
+    code, _, err = run(capsys, "search", "--tasks", "design,height", "--mock", "--set", "nosuch=1",
                  "--out", tmp_path / "r")
-    assert_one_line_error(*result, "nosuch")
+    assert_one_line_error(code, err, "nosuch")
     assert not (tmp_path / "r").exists()
 
 
@@ -195,8 +179,8 @@ def test_out_pointing_at_an_existing_run(finished_run, tmp_path, capsys):
     path = tmp_path / "existing"
     shutil.copytree(src, path)
     before = snapshot(path)
-    result = run(capsys, *SEARCH, "--out", path)
-    assert_one_line_error(*result, "already holds a run", "moghs resume")
+    code, _, err = run(capsys, *SEARCH, "--out", path)
+    assert_one_line_error(code, err, "already holds a run", "moghs resume")
     assert snapshot(path) == before
 
 
@@ -205,16 +189,16 @@ def test_out_pointing_at_a_non_empty_directory(tmp_path, capsys):
     path.mkdir()
     (path / "mine.txt").write_text("data")
     before = snapshot(path)
-    result = run(capsys, *SEARCH, "--out", path)
-    assert_one_line_error(*result, "not an empty directory")
+    code, _, err = run(capsys, *SEARCH, "--out", path)
+    assert_one_line_error(code, err, "not an empty directory")
     assert snapshot(path) == before
 
 
 def test_resume_on_a_non_run(tmp_path, capsys):
     (tmp_path / "x.txt").write_text("hello")
     before = snapshot(tmp_path)
-    result = run(capsys, "resume", tmp_path)
-    assert_one_line_error(*result, "not a run directory")
+    code, _, err = run(capsys, "resume", tmp_path)
+    assert_one_line_error(code, err, "not a run directory")
     assert snapshot(tmp_path) == before
 
 
@@ -227,20 +211,20 @@ def test_resume_on_an_incompatible_version(finished_run, tmp_path, capsys):
         conn.execute("UPDATE meta SET value='999' WHERE name='format_version'")
     conn.close()
     before = snapshot(path)
-    result = run(capsys, "resume", path, "--quiet")
-    assert_one_line_error(*result, "incompatible version", "999")
+    code, _, err = run(capsys, "resume", path, "--quiet")
+    assert_one_line_error(code, err, "incompatible version", "999")
     assert snapshot(path) == before
-    result = run(capsys, "runs", "show", path)
-    assert_one_line_error(*result, "incompatible version")
+    code, _, err = run(capsys, "runs", "show", path)
+    assert_one_line_error(code, err, "incompatible version")
     assert snapshot(path) == before
 
 
 def test_runs_show_on_a_non_run(tmp_path, capsys):
     before = snapshot(tmp_path)
-    result = run(capsys, "runs", "show", tmp_path)
-    assert_one_line_error(*result, "not a run directory")
-    result = run(capsys, "runs", "show", tmp_path / "missing", "--json")
-    assert_one_line_error(*result, "not a run directory")
+    code, _, err = run(capsys, "runs", "show", tmp_path)
+    assert_one_line_error(code, err, "not a run directory")
+    code, _, err = run(capsys, "runs", "show", tmp_path / "missing", "--json")
+    assert_one_line_error(code, err, "not a run directory")
     assert snapshot(tmp_path) == before
 
 
@@ -264,8 +248,8 @@ def test_runs_compact_on_a_non_run_touches_nothing(finished_run, tmp_path, capsy
     path = tmp_path / "copy"
     shutil.copytree(src, path)
     before = snapshot(path)
-    result = run(capsys, "runs", "compact", path, tmp_path / "missing")
-    assert_one_line_error(*result, "not a run directory")
+    code, _, err = run(capsys, "runs", "compact", path, tmp_path / "missing")
+    assert_one_line_error(code, err, "not a run directory")
     assert snapshot(path) == before
 
 

@@ -7,12 +7,12 @@ usable. On a real cluster: tests/search/test_ray_executor.py."""
 from __future__ import annotations
 
 import os
-import sqlite3
 
 import pytest
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+from conftest import stored_evaluations  # noqa: E402
 from moghs.experiments.compare import CompareSpec, Experiment  # noqa: E402
 from moghs.experiments.runs import open_or_create  # noqa: E402
 from moghs.experiments.store import RunError  # noqa: E402
@@ -22,15 +22,6 @@ SPEC = dict(combo="design-height", tasks=["design", "height"], algos=["moghs", "
             seeds=[0, 1], episodes=3, evaluator="mock", workers=1, batch=2,
             algo_overrides=dict(opt_iter=1, num_samples=2, batch_size=4, depth=15,
                                 torch_threads=1))
-
-
-def _rows(run):
-    conn = sqlite3.connect(run / "run.sqlite")
-    try:
-        return conn.execute("SELECT episode, slot, design_key, rules, seeds, rewards "
-                            "FROM evaluations ORDER BY episode, slot").fetchall()
-    finally:
-        conn.close()
 
 
 def test_runs_driven_together_make_the_evaluations_of_runs_driven_in_turn(tmp_path):
@@ -43,8 +34,8 @@ def test_runs_driven_together_make_the_evaluations_of_runs_driven_in_turn(tmp_pa
     in_turn = Experiment.create(tmp_path / "in-turn", CompareSpec(**SPEC))
     in_turn.run()
     for algo, seed in together.spec.planned():
-        rows = _rows(together.run_dir(algo, seed))
-        assert len(rows) == 6 and rows == _rows(in_turn.run_dir(algo, seed)), (algo, seed)
+        rows = stored_evaluations(together.run_dir(algo, seed))
+        assert len(rows) == 6 and rows == stored_evaluations(in_turn.run_dir(algo, seed)), (algo, seed)
 
 
 def test_an_error_in_one_run_is_raised_after_all_stop_and_the_executor_serves_again(tmp_path):
