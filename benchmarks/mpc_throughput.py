@@ -41,7 +41,7 @@ def raw_rollouts(world, threads: int, cfg, horizon: int, seed: int) -> tuple[int
     its own planning model (``plan_timestep``), the main simulation's on the world's."""
     model = world.model
     plan_model = planning_model(model, cfg.plan_timestep)
-    substeps = cfg.interval // cfg.plan_timestep
+    substeps = cfg.plan_substeps
     data0 = world.initial_data()
     state = world.get_state(data0)
     rng = np.random.default_rng(seed)

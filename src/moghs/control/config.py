@@ -153,6 +153,12 @@ class PlannerConfig:
         if self.horizon is not None:
             self.check_horizon(self.horizon)
 
+    @property
+    def plan_substeps(self) -> int:
+        """Physics steps of one control step in the planner's rollouts (``interval`` on the
+        world's own step, fewer on a coarser planning model)."""
+        return self.interval // self.plan_timestep
+
     def horizon_for(self, task_horizon: int) -> int:
         """The horizon an episode of a task with its own ``task_horizon`` plans with."""
         if self.horizon is not None:
@@ -201,7 +207,7 @@ def physics_steps_per_evaluation(config: PlannerConfig, horizon: int | None = No
         raise ConfigError("the horizon is needed to count physics steps: field 'horizon' is "
                           "None (the task's own) and none was given")
     config.check_horizon(horizon)
-    rollout = horizon * (config.interval // config.plan_timestep)
+    rollout = horizon * config.plan_substeps
     later = updates_per_episode(config) - 1
     return (config.first_samples * rollout + later * config.samples * rollout
             + config.episode_len * config.interval)

@@ -80,10 +80,9 @@ class SamplingPlanner(Planner):
         self.datas = [mujoco.MjData(self.model) for _ in range(threads)]
         self.updates = 0
         self.physics_steps = 0
-        self._substeps = config.interval // config.plan_timestep  # per control step of the plan
         discount = config.gamma ** np.arange(horizon)
         # per physics step of a rollout; a coarse step stands for plan_timestep fine ones
-        self._discount = np.repeat(discount, self._substeps) * config.plan_timestep
+        self._discount = np.repeat(discount, config.plan_substeps) * config.plan_timestep
 
     def nominal_inputs(self) -> np.ndarray:
         """The current plan as inputs [dof, H], one per control step of the horizon."""
@@ -94,7 +93,7 @@ class SamplingPlanner(Planner):
         rng = np.random.default_rng([self.seed, self.updates])
         params = self.inputs.sample(n, rng, self.rule.keeps_nominal)  # [n, dof, P]
         x = self.inputs.inputs(params)  # [n, dof, H]
-        ctrl = np.repeat(x.transpose(0, 2, 1), self._substeps, axis=1)  # [n, H*substeps, dof]
+        ctrl = np.repeat(x.transpose(0, 2, 1), self.config.plan_substeps, axis=1)  # [n, H*s, dof]
         steps = ctrl.shape[1]
         if self.reward_fn.needs_sensors:
             ctrl = np.concatenate([ctrl, ctrl[:, -1:]], axis=1)  # one extra step: post-step sensors
