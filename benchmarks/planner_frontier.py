@@ -92,10 +92,14 @@ GRID: list[tuple[str, dict]] = [
     ("mppi-s16-pt2-r1", dict(first_samples=32, samples=16, plan_timestep=2)),  # fast
     ("mppi-s32-pt4-r1", dict(first_samples=32, samples=32, plan_timestep=4)),
     ("mppi-s8-pt2-r1", dict(first_samples=16, samples=8, plan_timestep=2)),
-    ("mppi-s4-pt2-r1", dict(first_samples=16, samples=4, plan_timestep=2)),  # quick
+    ("mppi-s4-pt2-r1", dict(first_samples=16, samples=4, plan_timestep=2)),  # quick until s9
     ("mppi-s16-pt4-h2-r1", dict(first_samples=32, samples=16, plan_timestep=4, horizon_scale=2.0)),
     ("ps-s32-pt4-r1", dict(sampler="ps", first_samples=32, samples=32, plan_timestep=4)),
     ("mppi-s64-pt4-r2", dict(first_samples=32, samples=64, plan_timestep=4, replan=2)),
+    ("mppi-s8-pt4-h0.75-r1", dict(first_samples=16, samples=8, plan_timestep=4,
+                                  horizon_scale=0.75)),  # quick
+    ("mppi-s10-pt4-h0.75-r1", dict(first_samples=16, samples=10, plan_timestep=4,
+                                   horizon_scale=0.75)),
 ]
 
 FIELDS = ["config", "design", "task", "seed", "reward", "valid", "reason", "physics_steps",

@@ -70,20 +70,24 @@ def test_the_presets_are_the_original_planners():
     # (the frontier's choice)
     assert PRESETS["fast"] == dataclasses.replace(paper, first_samples=32, samples=16,
                                                   plan_timestep=2)
-    assert PRESETS["quick"] == dataclasses.replace(paper, first_samples=16, samples=4,
-                                                   plan_timestep=2)
+    assert PRESETS["quick"] == dataclasses.replace(paper, first_samples=16, samples=8,
+                                                   plan_timestep=4, horizon_scale=0.75)
     assert set(PRESETS) == {"paper", "fast", "quick", "tiny"}
 
 
 def test_fast_and_quick_fit_their_budgets():
     """fast: at most 1/8 of paper's physics steps on every task; quick: half of fast."""
     from moghs.control.config import physics_steps_per_evaluation
+    def steps(preset, task_horizon):
+        cfg = PRESETS[preset]
+        return physics_steps_per_evaluation(cfg, cfg.horizon_for(task_horizon))
+
     for h in (16, 32):  # the flat-type tasks and the wall tasks
-        paper = physics_steps_per_evaluation(PRESETS["paper"], h)
-        assert physics_steps_per_evaluation(PRESETS["fast"], h) <= paper / 8
-        assert physics_steps_per_evaluation(PRESETS["quick"], h) <= paper / 16
-    assert physics_steps_per_evaluation(PRESETS["fast"], 16) == 268_288
-    assert physics_steps_per_evaluation(PRESETS["quick"], 16) == 69_632
+        paper = steps("paper", h)
+        assert steps("fast", h) <= paper / 8
+        assert steps("quick", h) <= paper / 16
+    assert steps("fast", 16) == 268_288
+    assert steps("quick", 16) == 51_968  # horizon 12 of the task's 16
 
 
 def test_options_from_strings():
