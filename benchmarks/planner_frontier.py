@@ -89,7 +89,7 @@ GRID: list[tuple[str, dict]] = [
     ("mppi-s8-h0.5-r4", dict(first_samples=16, samples=8, horizon_scale=0.5, replan=4)),
     ("mppi-s16-h0.5-r1", dict(first_samples=32, samples=16, horizon_scale=0.5)),
     ("mppi-s8-h0.5-r1", dict(first_samples=16, samples=8, horizon_scale=0.5)),
-    ("mppi-s16-pt2-r1", dict(first_samples=32, samples=16, plan_timestep=2)),  # fast
+    ("mppi-s16-pt2-r1", dict(first_samples=32, samples=16, plan_timestep=2)),  # fast until s9
     ("mppi-s32-pt4-r1", dict(first_samples=32, samples=32, plan_timestep=4)),
     ("mppi-s8-pt2-r1", dict(first_samples=16, samples=8, plan_timestep=2)),
     ("mppi-s4-pt2-r1", dict(first_samples=16, samples=4, plan_timestep=2)),  # quick until s9
@@ -100,6 +100,19 @@ GRID: list[tuple[str, dict]] = [
                                   horizon_scale=0.75)),  # quick
     ("mppi-s10-pt4-h0.75-r1", dict(first_samples=16, samples=10, plan_timestep=4,
                                    horizon_scale=0.75)),
+    # the sampling noise of the warm-started plan (the original's warm_start_std is 0.25)
+    ("mppi-s16-pt2-ws0.5-r1", dict(first_samples=32, samples=16, plan_timestep=2,
+                                   warm_start_std=0.5)),
+    ("mppi-s16-pt2-ws1-r1", dict(first_samples=32, samples=16, plan_timestep=2,
+                                 warm_start_std=1.0)),  # fast
+    ("mppi-s16-pt2-ws0.75-r1", dict(first_samples=32, samples=16, plan_timestep=2,
+                                    warm_start_std=0.75)),
+    ("mppi-s32-pt4-ws1-r1", dict(first_samples=32, samples=32, plan_timestep=4,
+                                 warm_start_std=1.0)),
+    ("mppi-s16-pt2-ws1.5-r1", dict(first_samples=32, samples=16, plan_timestep=2,
+                                   warm_start_std=1.5)),
+    ("mppi-s16-pt2-ws1-hs0.1-r1", dict(first_samples=32, samples=16, plan_timestep=2,
+                                       warm_start_std=1.0, history_std=0.1)),
 ]
 
 FIELDS = ["config", "design", "task", "seed", "reward", "valid", "reason", "physics_steps",

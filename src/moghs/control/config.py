@@ -245,13 +245,16 @@ PRESETS: dict[str, PlannerConfig] = {
     # beat every other option of the grid; then few samples updated at every control step
     # beat more samples updated every few steps, a shorter horizon, predictive sampling,
     # CEM and cubic-spline knots.
-    # fast: for searches with planner objectives, the best of the frontier's whole workload
-    # at <= 1/8 of paper's physics steps (268,288 per evaluation at horizon 16): 16 samples
-    # per update on a model with 2x the world's step (contacts exactly the world's). It
-    # scores 3.973 over the workload (paper 4.562; most of the gap is spin, 2.17 against
-    # 4.02); 32 samples at 4x the step (3.955, MPPI; 3.965, predictive sampling) are the
-    # same within the seeds' noise; the old fast, 8 samples at the world's step, 3.737.
-    "fast": PlannerConfig(first_samples=32, samples=16, plan_timestep=2),
+    # fast: for searches with planner objectives, at <= 1/8 of paper's physics steps
+    # (268,288 per evaluation at horizon 16): 16 samples per update on a model with 2x the
+    # world's step (contacts exactly the world's), with 4x the original's sampling noise
+    # on the warm-started plan (warm_start_std 1.0; few samples need larger steps to find
+    # what 64 find with small ones). Over the frontier's whole workload it scores 4.555
+    # (paper 4.562): spin 5.36 (paper 4.02), flat 4.74, frozen 4.35, wall 4.33 (paper
+    # 5.25, 4.78, 4.77). With the original noise (the fast of session 8) 3.973, spin 2.17
+    # and flat 4.75; noise 1.5 scores 4.626 by spinning faster still (6.11) while flat falls
+    # to 4.56, so it is not used: the mean would rise by giving up the other objectives.
+    "fast": PlannerConfig(first_samples=32, samples=16, plan_timestep=2, warm_start_std=1.0),
     # quick: for demos and CI, on which the README Flat design walks: 8 samples per update on
     # a model with 4x the world's step, over 3/4 of each task's horizon (51,968 steps at
     # horizon 16, 1/43 of paper's). Against the previous quick (4 samples at 2x the step over
