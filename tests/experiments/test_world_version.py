@@ -344,3 +344,81 @@ def test_the_report_of_a_mock_experiment_has_no_world_version(tmp_path_factory, 
                          max_cards=1, threads=1, min_cards=0)
     assert _world_node(index) is None
     assert "World version" not in index.read_text()
+
+
+# ------------------------------------------------------------------ the planner a run used
+
+def _flat_settings(episodes=3, preset="tiny", **over) -> SearchSettings:
+    return SearchSettings(algo="random", tasks=["flat", "design"], episodes=episodes,
+                          preset=preset, algo_overrides={"depth": 15}, workers=1, **over)
+
+
+def test_a_run_records_its_resolved_planner_and_is_not_continued_with_another(tmp_path,
+                                                                              monkeypatch):
+    """Presets are stored by name; a preset redefined by a later moghs must not silently
+    score the rest of a run with another planner."""
+    import dataclasses
+
+    import moghs.control.config as config
+    from moghs.experiments.runs import PLANNER_META, planner_fields
+
+    settings = _flat_settings()
+    RunStore.create(tmp_path / "r", settings.to_json()).close()
+    _one_checked_episode(tmp_path / "r", settings)
+    store = RunStore.open(tmp_path / "r")
+    recorded = json.loads(store.meta(PLANNER_META))
+    assert recorded == planner_fields(settings) and recorded["samples"] == 16
+    assert "threads" not in recorded  # how fast, not what
+    store.close()
+
+    redefined = dict(config.PRESETS, tiny=dataclasses.replace(config.PRESETS["tiny"], samples=8))
+    monkeypatch.setattr(config, "PRESETS", redefined)
+    store = RunStore.open(tmp_path / "r")
+    with pytest.raises(RunError) as info:
+        drive(store, settings)
+    msg = str(info.value)
+    assert "\n" not in msg and "samples 16 then, 8 now" in msg and "start a new run" in msg
+    assert store.episodes_done() == 1  # nothing added
+    store.close()
+
+    monkeypatch.undo()  # back to the definition it was made with: it continues
+    store = RunStore.open(tmp_path / "r")
+    drive(store, settings)
+    assert store.episodes_done() == 3
+    store.close()
+
+
+def _one_checked_episode(path: Path, settings: SearchSettings) -> None:
+    """The first episode of an empty run, after drive's planner check (which records it)."""
+    from moghs.experiments.runs import check_planner
+
+    store = RunStore.open(path)
+    check_planner(store, settings)
+    algo, evaluator = build(settings)
+    run_search(algo, evaluator, store, stop_after=1)
+    evaluator.close()
+    store.close()
+
+
+def test_runs_whose_tasks_do_not_plan_record_no_planner(tmp_path):
+    from moghs.experiments.runs import PLANNER_META, planner_fields
+
+    assert planner_fields(_physics_settings()) is None  # design and height: no planner
+    mock = SearchSettings(algo="random", tasks=["mock_a", "mock_b"], episodes=2,
+                          evaluator="mock", algo_overrides={"depth": 15})
+    assert planner_fields(mock) is None
+    store = RunStore.create(tmp_path / "r", _physics_settings(episodes=1).to_json())
+    drive(store, _physics_settings(episodes=1))
+    assert store.meta(PLANNER_META) is None
+    store.close()
+
+
+def test_a_run_made_before_runs_recorded_their_planner_continues(tmp_path):
+    settings = _flat_settings()
+    _unfinished(tmp_path / "r", settings)  # run_search alone records no planner
+    store = RunStore.open(tmp_path / "r")
+    from moghs.experiments.runs import PLANNER_META
+    assert store.meta(PLANNER_META) is None
+    drive(store, settings)
+    assert store.episodes_done() == 3 and store.meta(PLANNER_META) is None
+    store.close()

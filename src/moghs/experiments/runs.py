@@ -8,13 +8,16 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
+from moghs.control import planner_preset
 from moghs.search import ParetoArchive, SearchSettings, build, run_search
 from moghs.search.checkpoint import CheckpointError
+from moghs.tasks import TASKS
 
 from .store import (UNRECORDED_WORLD_VERSION, RunError, RunStore, RunWriteError,
                     current_world_version)
@@ -74,6 +77,7 @@ def drive(store: RunStore, settings: SearchSettings, on_progress: Callable | Non
     """
     store.lock()
     check_world_version(store, settings)
+    check_planner(store, settings)
     if executor is None:
         return _drive(store, settings, on_progress, None)
     # where runs share this process (compare on a cluster), the run's turn at the driver
@@ -120,6 +124,51 @@ def check_world_version(store: RunStore, settings: SearchSettings) -> None:
                    f"version {current}: its remaining episodes would be scored in other physics "
                    f"than its first {done}, so it is not continued; start a new run (this one "
                    "stays readable by runs show, metrics and report)")
+
+
+# Planner fields that decide how fast a run goes, not its rewards (planning is deterministic
+# for any thread count).
+PLANNER_EXECUTION_FIELDS = ("threads",)
+PLANNER_META = "planner"
+
+
+def planner_fields(settings: SearchSettings) -> dict | None:
+    """The planner settings a run's rewards come from, resolved from its preset name and
+    overrides; None when none of its tasks plans (mock runs, design and height).
+
+    A run stores the preset by name, and a later moghs may define that preset otherwise
+    (the presets are chosen from measurements that are redone); the resolved fields are
+    what the rewards depend on."""
+    if not uses_world(settings) or not any(
+            getattr(TASKS.get(t), "kind", None) == "mpc" for t in settings.tasks):
+        return None
+    fields = dataclasses.asdict(planner_preset(settings.preset, settings.planner_overrides))
+    return {k: v for k, v in fields.items() if k not in PLANNER_EXECUTION_FIELDS}
+
+
+def check_planner(store: RunStore, settings: SearchSettings) -> None:
+    """Refuse to continue a run with another planner than the one that scored its first
+    episodes (as :func:`check_world_version` for the world). A run with nothing evaluated
+    yet records this moghs's; a run made before runs recorded it is not checked."""
+    fields = planner_fields(settings)
+    if fields is None or store.is_complete():
+        return
+    current = json.dumps(fields, sort_keys=True)
+    recorded = store.meta(PLANNER_META)
+    if recorded is None:
+        if store.episodes_done() == 0 and not store.evaluations():
+            store.set_meta(PLANNER_META, current)
+        return
+    if recorded == current:
+        return
+    before = json.loads(recorded)
+    diff = ", ".join(f"{k} {before.get(k)!r} then, {fields.get(k)!r} now"
+                     for k in sorted(set(before) | set(fields)) if before.get(k) != fields.get(k))
+    raise RunError(f"{store.path} was planned with other planner settings than preset "
+                   f"'{settings.preset}' gives in this moghs ({diff}): its remaining episodes "
+                   f"would be scored by another planner than its first {store.episodes_done()}, "
+                   "so it is not continued; start a new run (this one stays readable by "
+                   "runs show, metrics and report)")
 
 
 @dataclasses.dataclass
