@@ -1,0 +1,197 @@
+"""How noisy a planner reward is: designs of an experiment's front re-evaluated with several seeds.
+
+A search scores each design once, with one planner seed; if another seed would score it
+very differently, the fronts (and the algorithms' ranking on them) partly measure luck.
+For an experiment written by ``moghs compare`` this takes the union front of its runs
+(the designs no run's design dominates), picks up to ``--designs`` of them spread evenly
+along it (sorted by the first planner task's recorded reward, both ends included), and
+evaluates each on the experiment's planner tasks with seeds 0 .. ``--seeds`` - 1, with
+the experiment's planner preset and overrides as this moghs defines them, one thread per
+evaluation. It writes to ``--out`` (default EXP/noise):
+
+- ``evaluations.csv``: one row per (design, task, seed);
+- ``table.md``: per design and task the reward the search recorded, then the mean, standard
+  deviation (n - 1) and range over the seeds; and per task the median of the standard
+  deviations and ranges next to the span of the front itself (max - min of the recorded
+  rewards of the chosen designs), which is what the noise has to be small against.
+
+The recorded rewards come from the run's world version and planner; the table says when
+either differs from what this moghs evaluates with, as then recorded and re-evaluated
+rewards are not comparable (the spread over seeds still is).
+
+    python benchmarks/evaluation_noise.py EXP [--designs 10] [--seeds 5] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import statistics
+import sys
+from multiprocessing import Pool
+from pathlib import Path
+
+import moocore
+import numpy as np
+
+try:
+    import moghs  # noqa: F401
+except ImportError:  # running from a checkout without PYTHONPATH=src
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+from moghs.control import planner_preset  # noqa: E402
+from moghs.experiments.runs import planner_fields  # noqa: E402
+from moghs.experiments.store import RunStore, current_world_version  # noqa: E402
+from moghs.search import SearchSettings  # noqa: E402
+from moghs.tasks import TASKS  # noqa: E402
+
+FIELDS = ["design", "rules", "task", "recorded", "seed", "reward", "valid", "reason", "seconds"]
+
+
+@dataclasses.dataclass(frozen=True)
+class FrontDesign:
+    key: str
+    rules: tuple[int, ...]
+    rewards: dict[str, float]  # as the search recorded them, by task
+
+
+def union_front(exp: Path, tasks: list[str]) -> tuple[list[FrontDesign], set[int], list[dict]]:
+    """The non-dominated designs over all runs' fronts; the runs' world versions; their
+    planner records (None where a run has none)."""
+    seen: dict[str, FrontDesign] = {}
+    versions, planners = set(), []
+    runs = sorted(p.parent for p in (exp / "runs").glob("*/run.sqlite"))
+    if not runs:
+        sys.exit(f"{exp}: no runs under runs/ (is it an experiment written by moghs compare?)")
+    for run in runs:
+        store = RunStore.open(run, readonly=True)
+        try:
+            versions.add(store.world_version)
+            planners.append(store.meta("planner"))
+            for key, rules, vector in store.pareto_members():
+                seen.setdefault(key, FrontDesign(key, tuple(rules), dict(zip(tasks, vector))))
+        finally:
+            store.close()
+    designs = list(seen.values())
+    points = np.array([[d.rewards[t] for t in tasks] for d in designs], dtype=float)
+    keep = moocore.is_nondominated(points, maximise=True, keep_weakly=True)
+    return [d for d, k in zip(designs, keep) if k], versions, planners
+
+
+def spread_along(front: list[FrontDesign], task: str, n: int) -> list[FrontDesign]:
+    """n designs evenly spaced in the order of ``task``'s reward (best first), ends included."""
+    ranked = sorted(front, key=lambda d: (-d.rewards[task], d.key))
+    if len(ranked) <= n:
+        return ranked
+    picks = np.unique(np.round(np.linspace(0, len(ranked) - 1, n)).astype(int))
+    return [ranked[i] for i in picks]
+
+
+def _evaluate(job):
+    key, rules, task, seed, grammar, planner = job
+    import torch
+    torch.set_num_threads(1)
+    from moghs.grammar import load_grammar
+    from moghs.robot import build_normalized_robot, presimulate
+    from moghs.tasks import get_task
+    robot = build_normalized_robot(load_grammar(grammar).derive(list(rules)))
+    res = get_task(task).evaluate(robot, presimulate(robot), seed=seed, planner=planner)
+    return key, task, seed, float(res.reward), bool(res.valid), res.reason or "", float(res.seconds)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("experiment", type=Path)
+    ap.add_argument("--designs", type=int, default=10)
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", type=Path)
+    args = ap.parse_args()
+    if args.designs < 1 or args.seeds < 2 or args.workers < 1:
+        sys.exit("--designs and --workers must be at least 1 and --seeds at least 2")
+    exp = args.experiment
+    try:
+        spec = json.loads((exp / "compare.json").read_text())
+    except (OSError, ValueError) as e:
+        sys.exit(f"{exp / 'compare.json'}: {e}")
+    tasks = list(spec["tasks"])
+    planned = [t for t in tasks if getattr(TASKS.get(t), "kind", None) == "mpc"]
+    if not planned:
+        sys.exit(f"{exp}: none of its tasks ({', '.join(tasks)}) plans; nothing is noisy")
+    planner = dataclasses.replace(planner_preset(spec["preset"], spec.get("planner_overrides")),
+                                  threads=1)
+    settings = SearchSettings(algo="random", tasks=tasks, preset=spec["preset"],
+                              planner_overrides=spec.get("planner_overrides") or {})
+    now_planner = json.dumps(planner_fields(settings), sort_keys=True)
+
+    front, versions, planners = union_front(exp, tasks)
+    chosen = spread_along(front, planned[0], args.designs)
+    jobs = [(d.key, d.rules, t, s, spec.get("grammar", "terrestrial"), planner)
+            for d in chosen for t in planned for s in range(args.seeds)]
+    print(f"{exp}: union front of {len(front)} designs; re-evaluating {len(chosen)} on "
+          f"{', '.join(planned)} with seeds 0-{args.seeds - 1} ({len(jobs)} evaluations, "
+          f"preset {spec['preset']})", flush=True)
+    with Pool(args.workers) as pool:
+        results = pool.map(_evaluate, jobs, chunksize=1)
+
+    out = args.out or exp / "noise"
+    out.mkdir(parents=True, exist_ok=True)
+    by_key = {d.key: d for d in chosen}
+    with open(out / "evaluations.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(FIELDS)
+        for key, task, seed, reward, valid, reason, seconds in results:
+            d = by_key[key]
+            w.writerow([key, " ".join(map(str, d.rules)), task, d.rewards[task], seed, reward,
+                        valid, reason, round(seconds, 3)])
+
+    notes = []
+    if versions != {current_world_version()}:
+        notes.append(f"the runs were made in world version(s) {sorted(versions)}, this moghs "
+                     f"simulates {current_world_version()}")
+    if any(p != now_planner for p in planners):
+        notes.append(f"preset '{spec['preset']}' may have meant another planner when the runs "
+                     "were made (some runs record none, or another)")
+    lines = [f"# Evaluation noise: {exp.name}", "",
+             f"{len(chosen)} of the {len(front)} designs of the union front, spread along "
+             f"`{planned[0]}`, each re-evaluated with seeds 0-{args.seeds - 1} (preset "
+             f"`{spec['preset']}`, overrides {spec.get('planner_overrides') or {}}; world "
+             f"version {current_world_version()}). `recorded`: the reward the search saw; "
+             "std with n - 1.", ""]
+    if notes:
+        lines += ["**Recorded and re-evaluated rewards are not comparable here:** "
+                  + "; ".join(notes) + ". The spread over seeds is.", ""]
+    lines += ["| design | task | recorded | mean | std | min | max | range | invalid |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    summary = {}
+    for task in planned:
+        stds, ranges = [], []
+        for d in chosen:
+            rs = [r for k, t, _, r, v, _, _ in results if k == d.key and t == task and v]
+            bad = sum(1 for k, t, _, _, v, _, _ in results if k == d.key and t == task and not v)
+            if len(rs) >= 2:
+                sd, rg = statistics.stdev(rs), max(rs) - min(rs)
+                stds.append(sd)
+                ranges.append(rg)
+                cells = [f"{statistics.fmean(rs):.3f}", f"{sd:.3f}", f"{min(rs):.3f}",
+                         f"{max(rs):.3f}", f"{rg:.3f}"]
+            else:
+                cells = [""] * 5
+            lines.append(f"| {d.key} | {task} | {d.rewards[task]:.3f} | " + " | ".join(cells)
+                         + f" | {bad} |")
+        span = max(d.rewards[task] for d in chosen) - min(d.rewards[task] for d in chosen)
+        summary[task] = (statistics.median(stds) if stds else float("nan"),
+                         statistics.median(ranges) if ranges else float("nan"), span)
+    lines += ["", "| task | median std over seeds | median range over seeds | span of the chosen "
+              "designs' recorded rewards |", "|---|---|---|---|"]
+    for task, (sd, rg, span) in summary.items():
+        lines.append(f"| {task} | {sd:.3f} | {rg:.3f} | {span:.3f} |")
+    (out / "table.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines[-(len(summary) + 2):]))
+    print(f"wrote {out / 'table.md'} and {out / 'evaluations.csv'}")
+
+
+if __name__ == "__main__":
+    main()
