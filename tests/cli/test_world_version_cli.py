@@ -108,3 +108,28 @@ def test_resume_refuses_a_run_of_another_world_version(capsys, tmp_path, monkeyp
     code, out, err = run(capsys, "resume", path, "--quiet")  # in its own physics it continues
     assert code == 0, err
     assert "4 episodes" in out
+
+
+def test_runs_show_prints_the_recorded_planner(tmp_path, capsys, monkeypatch):
+    """A run with planner tasks records its resolved planner; runs show prints how it differs
+    from the original's, and says when its preset has since been redefined."""
+    import dataclasses
+
+    import moghs.control.config as config
+
+    run = tmp_path / "r"
+    assert main(["search", "--algo", "random", "--tasks", "flat,design", "--preset", "tiny",
+                 "--episodes", "1", "--workers", "1", "--set", "depth=15", "--quiet",
+                 "--out", str(run)]) == 0
+    capsys.readouterr()
+    assert main(["runs", "show", str(run)]) == 0
+    (line,) = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("planner ")]
+    assert line == ("planner    first_samples 16, samples 16, horizon 4, episode_len 16 "
+                    "(the original's otherwise)")
+    monkeypatch.setattr(config, "PRESETS", dict(
+        config.PRESETS, tiny=dataclasses.replace(config.PRESETS["tiny"], samples=8)))
+    assert main(["runs", "show", str(run), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["planner"]["samples"] == 16
+    assert main(["runs", "show", str(run)]) == 0
+    (line,) = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("planner ")]
+    assert line.endswith("; preset 'tiny' now means another planner, so this run is not continued")

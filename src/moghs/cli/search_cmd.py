@@ -224,6 +224,40 @@ def _drive(store, settings, quiet: bool, executor=None) -> int:
     return 0
 
 
+def _recorded_planner(store) -> dict | None:
+    import json
+
+    from moghs.experiments.runs import PLANNER_META
+    text = store.meta(PLANNER_META)
+    return None if text is None else json.loads(text)
+
+
+def _planner_line(store, settings: dict) -> str:
+    """The planner the run recorded, as its differences from the original's (empty when it
+    recorded none), and whether its preset still means that planner."""
+    import dataclasses
+
+    from moghs.control import PlannerConfig
+    from moghs.config import ConfigError
+    from moghs.experiments.runs import planner_fields
+    from moghs.search import SearchSettings
+    recorded = _recorded_planner(store)
+    if recorded is None:
+        return ""
+    original = dataclasses.asdict(PlannerConfig())
+    order = [k for k in original if k in recorded] + [k for k in recorded if k not in original]
+    diff = [f"{k} {recorded[k]}" for k in order if original.get(k) != recorded[k]]
+    line = ", ".join(diff) + " (the original's otherwise)" if diff else "the original's"
+    try:
+        now = planner_fields(SearchSettings.from_json(settings))
+    except (ConfigError, TypeError, ValueError, KeyError):
+        now = None
+    if now is not None and now != recorded:
+        line += (f"; preset '{settings['preset']}' now means another planner, so this run is "
+                 "not continued")
+    return line
+
+
 def _print_front(members, tasks) -> None:
     if not members:
         return
@@ -275,6 +309,7 @@ def run_show_cmd(args) -> int:
         print_json({"run": str(store.path), "settings": settings, "episodes_done": done,
                     "evaluations_done": len(store.evaluations()),
                     "world_version": world, "current_world_version": current,
+                    "planner": _recorded_planner(store),
                     "hypervolume": hv, "seconds": secs,
                     "pareto": [{"design_key": k, "rules": r, "rewards": v} for k, r, v in members]})
         return 0
@@ -288,6 +323,9 @@ def run_show_cmd(args) -> int:
     else:
         why = ""
     print(f"world      version {world}{why}")
+    planner = _planner_line(store, settings)
+    if planner:
+        print(f"planner    {planner}")
     state = "complete" if store.is_complete() else "in progress or interrupted"
     batch = int(settings.get("batch", 1))
     per = f", {batch} designs per episode: {len(store.evaluations())} evaluations" if batch > 1 else ""
