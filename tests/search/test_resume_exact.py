@@ -4,8 +4,8 @@ The repro of the issue (moghs, design,height, mock, 60 episodes, seed 7, opt_ite
 num_samples=4): killed and resumed, the evaluations used to differ from episode 52-54
 on, because a resumed run knew only the design states on evaluated paths and met the
 others by other routes (other node orders, other float sums in the heuristic). The
-default suite runs the repro and ghs (nsga2's is in test_nsga2.py); ``-m slow`` runs two
-more seeds of each algorithm and dweights (11 sub-runs, 66 episodes) on seed 1 too.
+default suite runs the repro (nsga2's is in test_nsga2.py); ``-m slow`` runs ghs, two more
+seeds of each algorithm and dweights (11 sub-runs, 66 episodes) on seed 1 too.
 """
 
 from __future__ import annotations
@@ -46,6 +46,8 @@ def test_the_seed_7_repro_resumes_exactly(tmp_path):
     _check(tmp_path, "moghs", 7)
 
 
+@pytest.mark.slow  # about 85 s; GHS resumes through the same LearningAlgorithm code as MOGHS,
+# and the default suite checks its restored states directly (the test after the fixture's)
 def test_sigkill_resume_is_exact_for_ghs(tmp_path):
     _check(tmp_path, "ghs", 3)
 
