@@ -42,7 +42,7 @@ except ImportError:  # running from a checkout without PYTHONPATH=src
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from moghs.control import planner_preset  # noqa: E402
-from moghs.experiments.runs import planner_fields  # noqa: E402
+from moghs.experiments.runs import planner_fields, recorded_planner  # noqa: E402
 from moghs.experiments.store import RunStore, current_world_version  # noqa: E402
 from moghs.search import SearchSettings  # noqa: E402
 from moghs.tasks import TASKS  # noqa: E402
@@ -69,7 +69,7 @@ def union_front(exp: Path, tasks: list[str]) -> tuple[list[FrontDesign], set[int
         store = RunStore.open(run, readonly=True)
         try:
             versions.add(store.world_version)
-            planners.append(store.meta("planner"))
+            planners.append(recorded_planner(store))
             for key, rules, vector in store.pareto_members():
                 seen.setdefault(key, FrontDesign(key, tuple(rules), dict(zip(tasks, vector))))
         finally:
@@ -94,10 +94,9 @@ def _evaluate(job):
     import torch
     torch.set_num_threads(1)
     from moghs.grammar import load_grammar
-    from moghs.robot import build_normalized_robot, presimulate
-    from moghs.tasks import get_task
-    robot = build_normalized_robot(load_grammar(grammar).derive(list(rules)))
-    res = get_task(task).evaluate(robot, presimulate(robot), seed=seed, planner=planner)
+    from moghs.tasks import evaluate_design
+    (res,) = evaluate_design(list(rules), [task], load_grammar(grammar), seed=seed,
+                             planner=planner, threads=1, parallel=False)
     return key, task, seed, float(res.reward), bool(res.valid), res.reason or "", float(res.seconds)
 
 
@@ -120,11 +119,10 @@ def main() -> None:
     planned = [t for t in tasks if getattr(TASKS.get(t), "kind", None) == "mpc"]
     if not planned:
         sys.exit(f"{exp}: none of its tasks ({', '.join(tasks)}) plans; nothing is noisy")
-    planner = dataclasses.replace(planner_preset(spec["preset"], spec.get("planner_overrides")),
-                                  threads=1)
+    planner = planner_preset(spec["preset"], spec.get("planner_overrides"))
     settings = SearchSettings(algo="random", tasks=tasks, preset=spec["preset"],
                               planner_overrides=spec.get("planner_overrides") or {})
-    now_planner = json.dumps(planner_fields(settings), sort_keys=True)
+    now_planner = planner_fields(settings)
 
     front, versions, planners = union_front(exp, tasks)
     chosen = spread_along(front, planned[0], args.designs)

@@ -224,14 +224,6 @@ def _drive(store, settings, quiet: bool, executor=None) -> int:
     return 0
 
 
-def _recorded_planner(store) -> dict | None:
-    import json
-
-    from moghs.experiments.runs import PLANNER_META
-    text = store.meta(PLANNER_META)
-    return None if text is None else json.loads(text)
-
-
 def _planner_line(store, settings: dict) -> str:
     """The planner the run recorded, as its differences from the original's (empty when it
     recorded none), and whether its preset still means that planner."""
@@ -239,9 +231,9 @@ def _planner_line(store, settings: dict) -> str:
 
     from moghs.control import PlannerConfig
     from moghs.config import ConfigError
-    from moghs.experiments.runs import planner_fields
+    from moghs.experiments.runs import planner_fields, recorded_planner
     from moghs.search import SearchSettings
-    recorded = _recorded_planner(store)
+    recorded = recorded_planner(store)
     if recorded is None:
         return ""
     original = dataclasses.asdict(PlannerConfig())
@@ -291,7 +283,7 @@ def run_show_cmd(args) -> int:
 
     from moghs.experiments.metrics import hypervolume
     from moghs.experiments.results import WORLD_VERSION_WHY
-    from moghs.experiments.runs import uses_world
+    from moghs.experiments.runs import recorded_planner, uses_world
     from moghs.experiments.store import RunError, RunStore, current_world_version
     try:
         store = RunStore.open(args.run, readonly=True)
@@ -309,7 +301,7 @@ def run_show_cmd(args) -> int:
         print_json({"run": str(store.path), "settings": settings, "episodes_done": done,
                     "evaluations_done": len(store.evaluations()),
                     "world_version": world, "current_world_version": current,
-                    "planner": _recorded_planner(store),
+                    "planner": recorded_planner(store),
                     "hypervolume": hv, "seconds": secs,
                     "pareto": [{"design_key": k, "rules": r, "rewards": v} for k, r, v in members]})
         return 0

@@ -117,13 +117,18 @@ def check_world_version(store: RunStore, settings: SearchSettings) -> None:
     if recorded == current or not uses_world(settings) or store.is_complete():
         return
     done = store.episodes_done()
-    if done == 0 and not store.evaluations():
+    if _nothing_evaluated(store):
         store.set_meta("world_version", str(current))
         return
     raise RunError(f"{store.path} was made with world version {recorded} and this moghs simulates "
                    f"version {current}: its remaining episodes would be scored in other physics "
                    f"than its first {done}, so it is not continued; start a new run (this one "
                    "stays readable by runs show, metrics and report)")
+
+
+def _nothing_evaluated(store: RunStore) -> bool:
+    """No episode and no evaluation yet: the run may still take this moghs's world and planner."""
+    return store.episodes_done() == 0 and not store.evaluations()
 
 
 # Planner fields that decide how fast a run goes, not its rewards (planning is deterministic
@@ -146,6 +151,13 @@ def planner_fields(settings: SearchSettings) -> dict | None:
     return {k: v for k, v in fields.items() if k not in PLANNER_EXECUTION_FIELDS}
 
 
+def recorded_planner(store: RunStore) -> dict | None:
+    """The planner fields the run recorded (:func:`planner_fields` when it was made); None
+    for a run without planner tasks or made before runs recorded them."""
+    text = store.meta(PLANNER_META)
+    return None if text is None else json.loads(text)
+
+
 def check_planner(store: RunStore, settings: SearchSettings) -> None:
     """Refuse to continue a run with another planner than the one that scored its first
     episodes (as :func:`check_world_version` for the world). A run with nothing evaluated
@@ -153,15 +165,13 @@ def check_planner(store: RunStore, settings: SearchSettings) -> None:
     fields = planner_fields(settings)
     if fields is None or store.is_complete():
         return
-    current = json.dumps(fields, sort_keys=True)
-    recorded = store.meta(PLANNER_META)
-    if recorded is None:
-        if store.episodes_done() == 0 and not store.evaluations():
-            store.set_meta(PLANNER_META, current)
+    before = recorded_planner(store)
+    if before is None:
+        if _nothing_evaluated(store):
+            store.set_meta(PLANNER_META, json.dumps(fields, sort_keys=True))
         return
-    if recorded == current:
+    if before == fields:
         return
-    before = json.loads(recorded)
     diff = ", ".join(f"{k} {before.get(k)!r} then, {fields.get(k)!r} now"
                      for k in sorted(set(before) | set(fields)) if before.get(k) != fields.get(k))
     raise RunError(f"{store.path} was planned with other planner settings than preset "
