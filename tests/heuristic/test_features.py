@@ -223,6 +223,29 @@ def test_cache_hits_and_bound(grammar):
     np.testing.assert_array_equal(uncached.encode(g1)[0], x1)
 
 
+def test_encode_key_builds_the_graph_only_on_a_miss(grammar):
+    """A search rebuilds an evicted state's graph from its derivation; a cached
+    encoding must not pay for that."""
+    from moghs.grammar import design_key
+    enc = FeatureEncoder(grammar, cache_size=2)
+    g = grammar.derive([0, 1])
+    key = design_key(g)
+    built = []
+
+    def graph(k):
+        built.append(k)
+        return g
+    first = enc.encode_key(key, graph)
+    again = enc.encode_key(key, graph)
+    assert built == [key] and again[0] is first[0]
+    assert enc.hits == 1 and enc.misses == 1
+    np.testing.assert_array_equal(first[0], FeatureEncoder(grammar, cache_size=0).encode(g)[0])
+    uncached = FeatureEncoder(grammar, cache_size=0)
+    uncached.encode_key(key, graph)
+    uncached.encode_key(key, graph)
+    assert built == [key, key, key]
+
+
 def test_pad_batch_shapes_and_weights(encoder, grammar):
     graphs = [grammar.initial(), grammar.derive([0]), grammar.derive(RIDGED)]
     encs = encoder.encode_many(graphs)

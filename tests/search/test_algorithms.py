@@ -358,6 +358,33 @@ def test_lockstep_batches_are_deduplicated_and_cached():
         assert design_key(space.grammar.derive(c.rules)) == c.key
 
 
+def test_an_episode_memo_changes_nothing_but_the_work():
+    """Calls that share an EpisodeMemo and a score cache draw the same designs as
+    independent calls, and apply no rule to a graph twice."""
+    from moghs.search.algorithms import rollouts as ro
+    space = DesignSpace(load_grammar("terrestrial"))
+
+    def score(keys):
+        return np.array([int(k[:8], 16) % 997 for k in keys], dtype=float)
+
+    def run(shared):
+        rng = np.random.default_rng(3)
+        memo, values = (ro.EpisodeMemo(), {}) if shared else (None, None)
+        out = []
+        for _ in range(3):
+            out += ro.lockstep_rollouts(space, rng, 4, DEPTH, 0.3, score, 1000, memo=memo,
+                                        values=values)
+        return [c.rules for c in out], memo
+
+    plain, _ = run(False)
+    calls = []
+    original = space.children
+    space.children = lambda g, rules, key=None: calls.append(id(g)) or original(g, rules, key)
+    shared, memo = run(True)
+    assert shared == plain
+    assert len(calls) == len(set(calls)) == len(memo.expanded)
+
+
 def test_lockstep_greedy_takes_the_best_scored_child():
     """eps = 0, K = 1: every non-forced step takes the child of highest score (lowest rule
     on ties) among the children that can still be completed within the depth."""

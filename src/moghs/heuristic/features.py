@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 import torch
@@ -168,6 +168,21 @@ class FeatureEncoder:
         if len(cache) > self.cache_size:
             cache.popitem(last=False)
         return enc
+
+    def encode_key(self, key: str, graph: Callable[[str], Graph]) -> Encoding:
+        """``(X, A)`` of the design ``key``; ``graph(key)`` is called only on a cache miss.
+
+        A search knows its states by key and may have to rebuild a state's graph from
+        its derivation (its graph cache is bounded), so a cached encoding must not
+        cost that rebuild.
+        """
+        if self.cache_size > 0:
+            enc = self._cache.get(key)
+            if enc is not None:
+                self._cache.move_to_end(key)
+                self.hits += 1
+                return enc
+        return self.encode(graph(key), key=key)
 
     def encode_many(self, graphs: Sequence[Graph]) -> list[Encoding]:
         return [self.encode(g) for g in graphs]

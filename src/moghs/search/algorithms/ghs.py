@@ -32,7 +32,7 @@ from ..config import GHSConfig, RandomConfig
 from ..evaluator import EvalOutcome, EvalRequest
 from .base import Algorithm, Proposal, SearchError, register_algorithm
 from .learning import Learner, LearningAlgorithm, encodings, schedules
-from .rollouts import lockstep_rollouts
+from .rollouts import EpisodeMemo, lockstep_rollouts
 
 
 @register_algorithm("random", "random rule choices until a valid design; no learning")
@@ -94,8 +94,9 @@ class GHS(LearningAlgorithm):
         c = self.config
         eps, eps_sample = self._eps = schedules(c, episode)
         k = 1 if self.rng.random() < eps_sample else c.num_samples
+        memo, values = EpisodeMemo(), {}  # the rounds share rule applications and scores
         cands = lockstep_rollouts(self.space, self.rng, k, c.depth, eps, self._score, c.max_trials,
-                                  stats=self.counts)
+                                  stats=self.counts, memo=memo, values=values)
         rounds = 0
         while len({cd.key for cd in cands}) < c.batch:
             rounds += 1
@@ -105,7 +106,7 @@ class GHS(LearningAlgorithm):
                                   f"{c.batch} (lower --batch)")
             missing = c.batch - len({cd.key for cd in cands})
             cands += lockstep_rollouts(self.space, self.rng, missing, c.depth, eps, self._score,
-                                       c.max_trials, stats=self.counts)
+                                       c.max_trials, stats=self.counts, memo=memo, values=values)
         preds = np.asarray(self._score([cd.key for cd in cands]))
         out, open_ = [], np.ones(len(cands), dtype=bool)
         for _ in range(c.batch):

@@ -49,7 +49,7 @@ def torch_threads(n: int):
 
 
 def encodings(space, encoder, keys):
-    return [encoder.encode(space.graph(k), key=k) for k in keys]
+    return [encoder.encode_key(k, space.graph) for k in keys]
 
 
 def schedules(config, j: int) -> tuple[float, float]:

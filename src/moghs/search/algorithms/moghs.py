@@ -33,7 +33,7 @@ from ..evaluator import EvalRequest
 from ..weights import sample_weights
 from .base import Proposal, SearchError, register_algorithm
 from .learning import Learner, LearningAlgorithm, encodings, schedules
-from .rollouts import RolloutHooks, lockstep_rollouts
+from .rollouts import EpisodeMemo, RolloutHooks, lockstep_rollouts
 
 
 @register_algorithm("moghs", "multi-objective GHS: one universal heuristic V(d, w) over sampled preferences")
@@ -89,17 +89,20 @@ class MOGHS(LearningAlgorithm):
         c = self.config
         eps, eps_sample = self._eps = schedules(c, episode)
         out: list[Proposal] = []
+        memo = EpisodeMemo()
         for _ in range(c.batch):
-            out.append(self._propose_slot(episode, eps, eps_sample, {p.request.key for p in out}))
+            out.append(self._propose_slot(episode, eps, eps_sample, {p.request.key for p in out},
+                                          memo))
         return out
 
-    def _propose_slot(self, episode, eps, eps_sample, taken) -> Proposal:
+    def _propose_slot(self, episode, eps, eps_sample, taken, memo) -> Proposal:
         """B = 1's design phase under a fresh weight; the best candidate not in ``taken``."""
         c = self.config
         w = sample_weights(self.rng, self.m, norm=c.weight_norm).astype(np.float32)
         self._w = w
         k = 1 if self.rng.random() < eps_sample else c.num_samples
         score = self._score_under(w)
+        values: dict[str, float] = {}  # this slot's scores, for its further rounds
         cands, rounds = [], 0
         while not any(cd.key not in taken for cd in cands):
             if rounds == c.max_trials:
@@ -107,7 +110,7 @@ class MOGHS(LearningAlgorithm):
                                   f"that is not already in the batch of {c.batch} (lower --batch)")
             rounds += 1
             cands += lockstep_rollouts(self.space, self.rng, k, c.depth, eps, score, c.max_trials,
-                                       self._hooks(), self.counts)
+                                       self._hooks(), self.counts, memo, values)
         encs = encodings(self.space, self.encoder, [cd.key for cd in cands])
         self.learner.net.eval()
         values = self.learner.net.predict(encs, w)

@@ -10,6 +10,12 @@ Each step gathers the children of every rollout that chose the greedy move
 and scores them in one batched network call, instead of one call per rollout
 (spec search.md §7). A state with a single applicable rule needs no scoring.
 Random draws happen in rollout order, so a run is reproducible from its seed.
+
+A batched episode calls this once per slot (and again when a round finds no new
+design); an :class:`EpisodeMemo` carries the rule applications across those
+calls, since the grammar's children of a graph never change, and the scores of
+one slot's rounds, whose network and weight are the same. It holds what one
+episode visits, and is dropped with the episode.
 """
 
 from __future__ import annotations
@@ -43,6 +49,15 @@ class RolloutHooks:
     exhausted: Callable[[], bool] | None = None
 
 
+class EpisodeMemo:
+    """Children per graph object, kept by identity (the memo holds the graphs, so
+    ids stay unique), for the design-phase calls of one episode."""
+    __slots__ = ("expanded",)
+
+    def __init__(self):
+        self.expanded: dict[int, tuple[Graph, dict[int, tuple[str, Graph]]]] = {}
+
+
 class _Rollout:
     __slots__ = ("key", "graph", "rules", "path", "trials")
 
@@ -57,15 +72,19 @@ class _Rollout:
 
 def lockstep_rollouts(space: DesignSpace, rng: np.random.Generator, k: int, depth: int, eps: float,
                       score: Callable[[list[str]], np.ndarray], max_trials: int,
-                      hooks: RolloutHooks = RolloutHooks(), stats: dict | None = None) -> list[Candidate]:
-    """K valid complete designs, each by ε-greedy rule choices (greedy = highest score)."""
+                      hooks: RolloutHooks = RolloutHooks(), stats: dict | None = None,
+                      memo: EpisodeMemo | None = None, values: dict[str, float] | None = None
+                      ) -> list[Candidate]:
+    """K valid complete designs, each by ε-greedy rule choices (greedy = highest score).
+
+    ``memo``: the episode's rule applications, shared with its other calls;
+    ``values``: scores already computed by this same ``score`` (filled in here).
+    """
     active = [_Rollout(space) for _ in range(k)]
-    # children of the graphs visited in this call, by graph identity (the graph
-    # objects are kept alive by the cache, so ids stay unique)
-    expanded: dict[int, tuple[Graph, dict[int, tuple[str, Graph]]]] = {}
+    expanded = (memo if memo is not None else EpisodeMemo()).expanded
     # The network is frozen during the design phase: a state's score is computed
     # once per episode, so restarted rollouts re-walk known states for free.
-    values: dict[str, float] = {}
+    values = values if values is not None else {}
     done: dict[int, Candidate] = {}
     stats = stats if stats is not None else {}
 
