@@ -113,6 +113,11 @@ GRID: list[tuple[str, dict]] = [
                                    warm_start_std=1.5)),
     ("mppi-s16-pt2-ws1-hs0.1-r1", dict(first_samples=32, samples=16, plan_timestep=2,
                                        warm_start_std=1.0, history_std=0.1)),
+    # fast's first update with the steps left under 280,000 at horizon 16, and noise between
+    ("mppi-s16-pt2-ws1-fs96-r1", dict(first_samples=96, samples=16, plan_timestep=2,
+                                      warm_start_std=1.0)),
+    ("mppi-s16-pt2-ws1.25-r1", dict(first_samples=32, samples=16, plan_timestep=2,
+                                    warm_start_std=1.25)),
 ]
 
 FIELDS = ["config", "design", "task", "seed", "reward", "valid", "reason", "physics_steps",
