@@ -5,7 +5,10 @@ For each preset (all of them unless --preset names some), in one process:
   (b) raw `mujoco.rollout` of the same compiled model, same thread count, with
       the same batch shapes and the same total number of physics steps (the
       first update, then one batch per plan update, and the main simulation's
-      control steps), and controls of the same scale as the planner's samples.
+      control steps), and controls of the same scale as the planner's samples,
+      each batch starting from the state the planner started that update from
+      (the evaluation's own episode, replayed): a walking robot's states have
+      more contacts, and so cost more per step, than its spawn pose.
 Prints both throughputs (physics steps per second of wall time), their ratio
 (target >= 0.9: the planner's own work is small next to the physics) and the
 seconds per evaluation.
@@ -28,6 +31,7 @@ from moghs.control import planner_preset
 from moghs.control.config import PRESETS
 from moghs.control.mppi import default_threads
 from moghs.control.planner import planning_model
+from moghs.control.simulation import MainSimulation
 from moghs.grammar import load_grammar
 from moghs.grammar.examples import README_DESIGNS
 from moghs.robot import build_normalized_robot, presimulate
@@ -36,30 +40,42 @@ from moghs.tasks import get_task
 
 
 
-def raw_rollouts(world, threads: int, cfg, horizon: int, seed: int) -> tuple[int, float]:
+def episode_starts(world, reward_fn, inputs, interval: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(state, solver warm start) before each control step of the evaluated episode."""
+    main = MainSimulation(world, reward_fn, interval)
+    starts = [(main.state.copy(), main.data.qacc_warmstart.copy())]
+    for u in inputs:
+        main.step(u)
+        starts.append((main.state.copy(), main.data.qacc_warmstart.copy()))
+    return starts
+
+
+def raw_rollouts(world, threads: int, cfg, horizon: int, seed: int,
+                 starts: list[tuple[np.ndarray, np.ndarray]]) -> tuple[int, float]:
     """The planner's batch shapes with plain rollouts and no planner logic: its rollouts on
-    its own planning model (``plan_timestep``), the main simulation's on the world's."""
+    its own planning model (``plan_timestep``), the main simulation's on the world's, each
+    from the episode's state at that control step (``starts``)."""
     model = world.model
     plan_model = planning_model(model, cfg.plan_timestep)
     substeps = cfg.plan_substeps
-    data0 = world.initial_data()
-    state = world.get_state(data0)
     rng = np.random.default_rng(seed)
     steps = horizon * substeps
-    shapes = [(plan_model, cfg.first_samples, steps, substeps)]
+    last = len(starts) - 1  # an episode that ended early: its last state stands for the rest
+    shapes = [(plan_model, cfg.first_samples, steps, substeps, 0)]
     for j in range(cfg.episode_len):
         if j % cfg.replan == 0:
-            shapes.append((plan_model, cfg.samples, steps, substeps))
-        shapes.append((model, 1, cfg.interval, cfg.interval))
+            shapes.append((plan_model, cfg.samples, steps, substeps, min(j, last)))
+        shapes.append((model, 1, cfg.interval, cfg.interval, min(j, last)))
     controls = {(n, s): np.repeat(rng.normal(0.0, 0.15, (n, s // k, model.nu)), k, axis=1)
-                for _, n, s, k in shapes}
+                for _, n, s, k, _ in shapes}
     datas = {id(m): [mujoco.MjData(m) for _ in range(threads)] for m in (model, plan_model)}
     total = 0
     with rollout.Rollout(nthread=threads) as runner:
         start = time.perf_counter()
-        for m, n, s, _ in shapes:
+        for m, n, s, _, j in shapes:
+            state, warm = starts[j]
             runner.rollout(m, datas[id(m)], state[None], controls[(n, s)],
-                           initial_warmstart=data0.qacc_warmstart[None])
+                           initial_warmstart=warm[None])
             total += n * s
         seconds = time.perf_counter() - start
     return total, seconds
@@ -86,7 +102,8 @@ def main() -> None:
         result = task.evaluate(robot, pre, args.seed, cfg, threads)
         full_seconds = time.perf_counter() - start
         world = task.build_world(robot, pre)
-        raw_steps, raw_seconds = raw_rollouts(world, threads, cfg, horizon, args.seed)
+        starts = episode_starts(world, task.reward_fn(world), result.inputs, cfg.interval)
+        raw_steps, raw_seconds = raw_rollouts(world, threads, cfg, horizon, args.seed, starts)
         full_rate = result.physics_steps / full_seconds
         raw_rate = raw_steps / raw_seconds
         print(f"[{name}] horizon {horizon}, reward {result.reward:.4f}")
