@@ -156,18 +156,8 @@ class FeatureEncoder:
             return self.encode_uncached(graph)
         if key is None:
             key = design_key(graph)
-        cache = self._cache
-        enc = cache.get(key)
-        if enc is not None:
-            cache.move_to_end(key)
-            self.hits += 1
-            return enc
-        self.misses += 1
-        enc = self.encode_uncached(graph)
-        cache[key] = enc
-        if len(cache) > self.cache_size:
-            cache.popitem(last=False)
-        return enc
+        enc = self._hit(key)
+        return enc if enc is not None else self._add(key, graph)
 
     def encode_key(self, key: str, graph: Callable[[str], Graph]) -> Encoding:
         """``(X, A)`` of the design ``key``; ``graph(key)`` is called only on a cache miss.
@@ -176,13 +166,24 @@ class FeatureEncoder:
         its derivation (its graph cache is bounded), so a cached encoding must not
         cost that rebuild.
         """
-        if self.cache_size > 0:
-            enc = self._cache.get(key)
-            if enc is not None:
-                self._cache.move_to_end(key)
-                self.hits += 1
-                return enc
-        return self.encode(graph(key), key=key)
+        if self.cache_size <= 0:
+            return self.encode_uncached(graph(key))
+        enc = self._hit(key)
+        return enc if enc is not None else self._add(key, graph(key))
+
+    def _hit(self, key: str) -> Encoding | None:
+        enc = self._cache.get(key)
+        if enc is not None:
+            self._cache.move_to_end(key)
+            self.hits += 1
+        return enc
+
+    def _add(self, key: str, graph: Graph) -> Encoding:
+        self.misses += 1
+        enc = self._cache[key] = self.encode_uncached(graph)
+        if len(self._cache) > self.cache_size:
+            self._cache.popitem(last=False)
+        return enc
 
     def encode_many(self, graphs: Sequence[Graph]) -> list[Encoding]:
         return [self.encode(g) for g in graphs]
