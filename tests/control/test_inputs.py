@@ -119,3 +119,29 @@ def test_make_inputs_follows_knots():
     knots = make_inputs(PlannerConfig(knots=5, interpolation="cubic", warm_start_std=0.4), 3, 16)
     assert isinstance(knots, KnotInputs) and knots.nominal.shape == (3, 5)
     assert knots.spline.kind == "cubic" and knots.std == 0.4
+
+
+def test_a_warm_start_spread_scales_each_warm_start_sample_s_noise():
+    """Spread s: the warm-start (odd) samples' noise stds run log-uniformly from std / s to
+    std · s; the history-replay samples and the random draws are those of spread 1."""
+    from moghs.control.inputs import spread_stds
+    np.testing.assert_allclose(spread_stds(1.0, 2.0, 3), [0.5, 1.0, 2.0])
+    np.testing.assert_array_equal(spread_stds(0.3, 1.0, 4), [0.3] * 4)
+    np.testing.assert_array_equal(spread_stds(0.3, 4.0, 1), [0.3])
+    dof, H, n = 2, 8, 10
+    plan, history = np.zeros((dof, H)), np.zeros((dof, H))
+    plain = Sampler(dof, H, 0.05, 1.0).sample(plan, history, n, np.random.default_rng(5))
+    spread = Sampler(dof, H, 0.05, 1.0, 2.0).sample(plan, history, n, np.random.default_rng(5))
+    np.testing.assert_array_equal(spread[0::2], plain[0::2])  # history samples unchanged
+    # zero plan and history: a sample is its filtered noise, linear in the std
+    np.testing.assert_allclose(spread[1::2], plain[1::2] * spread_stds(1.0, 2.0, 5)[:, None, None])
+    knots = KnotInputs(dof, H, 4, "linear", 1.0, 2.0)
+    flat = KnotInputs(dof, H, 4, "linear", 1.0)
+    a = knots.sample(5, np.random.default_rng(2), False)
+    b = flat.sample(5, np.random.default_rng(2), False)
+    np.testing.assert_array_equal(a[0], 0.0)
+    np.testing.assert_allclose(a[1:], b[1:] * spread_stds(1.0, 2.0, 4)[:, None, None])
+    cfg = PlannerConfig(warm_start_std=1.0, warm_start_spread=2.0)
+    assert make_inputs(cfg, dof, H).sampler.warm_start_spread == 2.0
+    assert make_inputs(PlannerConfig(knots=4, interpolation="zero", warm_start_spread=3.0),
+                       dof, H).spread == 3.0

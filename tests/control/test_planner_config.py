@@ -18,6 +18,7 @@ from moghs.control.config import PRESETS, PlannerConfig, planner_preset
     ("gamma", "nan"), ("gamma", "inf"), ("gamma", "0"), ("gamma", "1.5"),
     ("history_std", "-1"), ("history_std", "nan"), ("history_std", "inf"),
     ("warm_start_std", "-0.1"), ("warm_start_std", "nan"), ("warm_start_std", "inf"),
+    ("warm_start_spread", "0.5"), ("warm_start_spread", "nan"), ("warm_start_spread", "101"),
     ("first_samples", "0"), ("samples", "-3"), ("interval", "0"), ("episode_len", "0"),
     ("horizon", "1"), ("horizon", "nan"), ("threads", "-1"),
 ])

@@ -422,3 +422,35 @@ def test_a_run_made_before_runs_recorded_their_planner_continues(tmp_path):
     drive(store, settings)
     assert store.episodes_done() == 3 and store.meta(PLANNER_META) is None
     store.close()
+
+
+def test_an_option_added_later_at_its_default_is_the_recorded_planner(tmp_path, monkeypatch):
+    """A run recorded its planner before an option existed: the option at its default is
+    what that moghs ran, so the run continues; set otherwise it is another planner."""
+    import dataclasses
+
+    import moghs.control.config as config
+    from moghs.experiments.runs import PLANNER_META, recorded_planner
+
+    settings = _flat_settings()
+    RunStore.create(tmp_path / "r", settings.to_json()).close()
+    _one_checked_episode(tmp_path / "r", settings)
+    store = RunStore.open(tmp_path / "r")
+    older = json.loads(store.meta(PLANNER_META))
+    del older["warm_start_spread"]  # as recorded by a moghs without the option
+    store.set_meta(PLANNER_META, json.dumps(older))
+    assert recorded_planner(store)["warm_start_spread"] == 1.0
+    store.close()
+
+    spread = dict(config.PRESETS,
+                  tiny=dataclasses.replace(config.PRESETS["tiny"], warm_start_spread=2.0))
+    monkeypatch.setattr(config, "PRESETS", spread)
+    store = RunStore.open(tmp_path / "r")
+    with pytest.raises(RunError, match="warm_start_spread 1.0 then, 2.0 now"):
+        drive(store, settings)
+    store.close()
+    monkeypatch.undo()
+    store = RunStore.open(tmp_path / "r")
+    drive(store, settings)
+    assert store.episodes_done() == 3
+    store.close()

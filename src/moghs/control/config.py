@@ -37,6 +37,9 @@ class PlannerConfig:
       knots evenly over the horizon's control steps, sampled as the nominal knots plus
       Gaussian noise of std ``warm_start_std``; then ``history_std`` has no use and must
       stay at its default.
+    - ``warm_start_spread``: 1 (the original) samples around the plan with noise of std
+      ``warm_start_std``; s > 1 gives those samples stds log-uniform from
+      warm_start_std / s to warm_start_std · s, so one update tries small and large steps.
     - ``interpolation``: for ``knots`` ≥ 2 only, and then required: ``"zero"``
       (zero-order hold), ``"linear"`` or ``"cubic"`` (see ``moghs.control.interpolation``).
     - ``replan``: control steps run from one plan before the next update (1 = every
@@ -65,6 +68,7 @@ class PlannerConfig:
     gamma: float = 0.99
     history_std: float = 0.05
     warm_start_std: float = 0.25
+    warm_start_spread: float = 1.0
     threads: int = 0
     sampler: str = "mppi"
     elites: int | None = None
@@ -98,6 +102,9 @@ class PlannerConfig:
             if _finite(name, getattr(self, name)) < 0:
                 raise ConfigError(f"field '{name}' must be 0 or more (a standard deviation), "
                                   f"got {getattr(self, name)}")
+        if not 1 <= _finite("warm_start_spread", self.warm_start_spread) <= 100:
+            raise ConfigError(f"field 'warm_start_spread' must be in [1, 100] (1: every "
+                              f"warm-start sample at warm_start_std), got {self.warm_start_spread}")
         if isinstance(self.threads, bool) or not isinstance(self.threads, numbers.Integral):
             raise ConfigError(f"field 'threads' must be a whole number (0 for all cores), "
                               f"got {self.threads!r}")

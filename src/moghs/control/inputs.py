@@ -31,12 +31,26 @@ NOISE_FILTER = np.array([0.10422766377112629, 0.3239870556899027, 0.365890383036
                          0.3239870556899027, 0.10422766377112629])
 
 
-class Sampler:
-    """RoboGrammar's DefaultInputSampler: half the samples replay recent motion."""
+def spread_stds(std: float, spread: float, m: int) -> np.ndarray:
+    """m noise levels log-uniform from std / spread to std · spread (all std when spread
+    is 1). Tasks want different step sizes (a walker's plan is best refined with small
+    steps, a spin needs large ones); one update with a range of them serves both."""
+    if spread == 1.0 or m < 2:
+        return np.full(m, std)
+    return std * spread ** np.linspace(-1.0, 1.0, m)
 
-    def __init__(self, dof: int, horizon: int, history_std: float, warm_start_std: float):
+
+class Sampler:
+    """RoboGrammar's DefaultInputSampler: half the samples replay recent motion.
+
+    ``warm_start_spread`` > 1 (not the original) spreads the warm-start samples' noise
+    over a range around ``warm_start_std`` (:func:`spread_stds`)."""
+
+    def __init__(self, dof: int, horizon: int, history_std: float, warm_start_std: float,
+                 warm_start_spread: float = 1.0):
         self.dof, self.horizon = dof, horizon
         self.history_std, self.warm_start_std = history_std, warm_start_std
+        self.warm_start_spread = warm_start_spread
         self._t = (np.arange(horizon) + 1.0) / horizon
 
     def sample(self, plan: np.ndarray, history: np.ndarray, n: int,
@@ -50,7 +64,8 @@ class Sampler:
             cols = H - period[:, None] + np.arange(H)[None, :] % period[:, None]  # [ne, H]
             repeated = history[:, cols].transpose(1, 0, 2)  # [ne, dof, H]
             x[even] = self._t * repeated + (1.0 - self._t) * plan
-        std = np.where(even, self.history_std, self.warm_start_std)
+        std = np.full(n, float(self.history_std))
+        std[~even] = spread_stds(self.warm_start_std, self.warm_start_spread, int((~even).sum()))
         noise = rng.standard_normal((n, self.dof, H + 4)) * std[:, None, None]
         for m, c in enumerate(NOISE_FILTER):
             x += c * noise[:, :, m:m + H]
@@ -79,8 +94,9 @@ class Inputs(ABC):
 class StepInputs(Inputs):
     """One input per control step, sampled with RoboGrammar's history replay (§6.2–§6.4)."""
 
-    def __init__(self, dof: int, horizon: int, history_std: float, warm_start_std: float):
-        self.sampler = Sampler(dof, horizon, history_std, warm_start_std)
+    def __init__(self, dof: int, horizon: int, history_std: float, warm_start_std: float,
+                 warm_start_spread: float = 1.0):
+        self.sampler = Sampler(dof, horizon, history_std, warm_start_std, warm_start_spread)
         self.nominal = np.zeros((dof, horizon))  # the plan U
         self.history = np.zeros((dof, horizon))  # the last H applied inputs, oldest first
 
@@ -115,9 +131,10 @@ class KnotInputs(Inputs):
     hold), so the plan would stall on its first knot between updates.
     """
 
-    def __init__(self, dof: int, horizon: int, knots: int, interpolation: str, std: float):
+    def __init__(self, dof: int, horizon: int, knots: int, interpolation: str, std: float,
+                 spread: float = 1.0):
         self.spline = KnotSpline(interpolation, knots, horizon)
-        self.std = std
+        self.std, self.spread = std, spread
         self._knots = np.zeros((dof, knots))  # as set by the last update
         self._run = 0  # control steps run since then
 
@@ -135,7 +152,8 @@ class KnotInputs(Inputs):
         # sample 0 is the nominal for every rule, as in mujoco_mpc's sampling planners:
         # a rule that keeps the nominal needs it, and the others lose one sample of n
         nominal = self.nominal
-        x = nominal + self.std * rng.standard_normal((n,) + nominal.shape)
+        std = np.concatenate([[self.std], spread_stds(self.std, self.spread, n - 1)])
+        x = nominal + std[:, None, None] * rng.standard_normal((n,) + nominal.shape)
         x[0] = nominal
         return x
 
@@ -151,5 +169,7 @@ class KnotInputs(Inputs):
 def make_inputs(config: PlannerConfig, dof: int, horizon: int) -> Inputs:
     """The parameterisation ``config.knots`` asks for."""
     if config.knots == 0:
-        return StepInputs(dof, horizon, config.history_std, config.warm_start_std)
-    return KnotInputs(dof, horizon, config.knots, config.interpolation, config.warm_start_std)
+        return StepInputs(dof, horizon, config.history_std, config.warm_start_std,
+                          config.warm_start_spread)
+    return KnotInputs(dof, horizon, config.knots, config.interpolation, config.warm_start_std,
+                      config.warm_start_spread)

@@ -42,7 +42,7 @@ class MPPI(SamplingPlanner):
                               f"{config.knots}; use moghs.control.planner.make_planner")
         super().__init__(world, reward_fn, config, horizon, seed, runner, threads,
                          inputs=StepInputs(world.dof, horizon, config.history_std,
-                                           config.warm_start_std),
+                                           config.warm_start_std, config.warm_start_spread),
                          rule=MPPIUpdate(config.kappa))
 
     @property

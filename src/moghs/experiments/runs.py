@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from moghs.control import planner_preset
+from moghs.control import PlannerConfig, planner_preset
 from moghs.search import ParetoArchive, SearchSettings, build, run_search
 from moghs.search.checkpoint import CheckpointError
 from moghs.tasks import TASKS
@@ -153,9 +153,18 @@ def planner_fields(settings: SearchSettings) -> dict | None:
 
 def recorded_planner(store: RunStore) -> dict | None:
     """The planner fields the run recorded (:func:`planner_fields` when it was made); None
-    for a run without planner tasks or made before runs recorded them."""
+    for a run without planner tasks or made before runs recorded them.
+
+    A field the run did not record is an option added to moghs later, which that moghs
+    ran at the option's default (the original's behaviour): it is filled in as such, so
+    a new option at its default neither stops a resume nor reads as another planner."""
     text = store.meta(PLANNER_META)
-    return None if text is None else json.loads(text)
+    if text is None:
+        return None
+    recorded = json.loads(text)
+    defaults = {f.name: f.default for f in dataclasses.fields(PlannerConfig)
+                if f.name not in PLANNER_EXECUTION_FIELDS}
+    return {**{k: v for k, v in defaults.items() if k not in recorded}, **recorded}
 
 
 def check_planner(store: RunStore, settings: SearchSettings) -> None:
