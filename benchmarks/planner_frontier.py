@@ -118,6 +118,10 @@ GRID: list[tuple[str, dict]] = [
                                       warm_start_std=1.0)),
     ("mppi-s16-pt2-ws1.25-r1", dict(first_samples=32, samples=16, plan_timestep=2,
                                     warm_start_std=1.25)),
+    # a range of noise in every update (warm_start_spread 2: stds 0.5 to 2.0), since flat
+    # did best at 0.5 and spin at 1.5
+    ("mppi-s16-pt2-ws1-sp2-r1", dict(first_samples=32, samples=16, plan_timestep=2,
+                                     warm_start_std=1.0, warm_start_spread=2.0)),
 ]
 
 FIELDS = ["config", "design", "task", "seed", "reward", "valid", "reason", "physics_steps",
