@@ -16,11 +16,10 @@ from moghs.config import ConfigError
 from moghs.sim.world import World
 
 from .config import PlannerConfig
-from .inputs import NOISE_FILTER, Sampler, StepInputs
+from .inputs import NOISE_FILTER, Sampler
 from .planner import SamplingPlanner, plan_episode
 from .simulation import (MAX_ROOT_HEIGHT, MAX_ROOT_SPEED, Episode, MainSimulation, RewardFn,
                          blow_up_reason, default_threads, replay_episode, stalled)
-from .updates import MPPIUpdate
 
 __all__ = ["MAX_ROOT_HEIGHT", "MAX_ROOT_SPEED", "MPPI", "NOISE_FILTER", "Episode",
            "MainSimulation", "RewardFn", "Sampler", "blow_up_reason", "default_threads",
@@ -40,10 +39,9 @@ class MPPI(SamplingPlanner):
             raise ConfigError(f"MPPI is the planner of field 'sampler' 'mppi' with field "
                               f"'knots' 0, not sampler '{config.sampler}' with knots "
                               f"{config.knots}; use moghs.control.planner.make_planner")
-        super().__init__(world, reward_fn, config, horizon, seed, runner, threads,
-                         inputs=StepInputs(world.dof, horizon, config.history_std,
-                                           config.warm_start_std, config.warm_start_spread),
-                         rule=MPPIUpdate(config.kappa))
+        # sampler "mppi" with knots 0: make_inputs and make_update_rule give StepInputs
+        # and MPPIUpdate, so every option reaches them the one way it reaches any planner
+        super().__init__(world, reward_fn, config, horizon, seed, runner, threads)
 
     @property
     def sampler(self) -> Sampler:

@@ -147,8 +147,12 @@ def planner_fields(settings: SearchSettings) -> dict | None:
     if not uses_world(settings) or not any(
             getattr(TASKS.get(t), "kind", None) == "mpc" for t in settings.tasks):
         return None
-    fields = dataclasses.asdict(planner_preset(settings.preset, settings.planner_overrides))
-    return {k: v for k, v in fields.items() if k not in PLANNER_EXECUTION_FIELDS}
+    return _reward_fields(planner_preset(settings.preset, settings.planner_overrides))
+
+
+def _reward_fields(config: PlannerConfig) -> dict:
+    return {k: v for k, v in dataclasses.asdict(config).items()
+            if k not in PLANNER_EXECUTION_FIELDS}
 
 
 def recorded_planner(store: RunStore) -> dict | None:
@@ -161,10 +165,7 @@ def recorded_planner(store: RunStore) -> dict | None:
     text = store.meta(PLANNER_META)
     if text is None:
         return None
-    recorded = json.loads(text)
-    defaults = {f.name: f.default for f in dataclasses.fields(PlannerConfig)
-                if f.name not in PLANNER_EXECUTION_FIELDS}
-    return {**{k: v for k, v in defaults.items() if k not in recorded}, **recorded}
+    return {**_reward_fields(PlannerConfig()), **json.loads(text)}
 
 
 def check_planner(store: RunStore, settings: SearchSettings) -> None:
