@@ -6,8 +6,8 @@ Ray executor. Each evaluation is one Ray task that sleeps a fixed time (default 
 using no CPU: a stand-in for a planner task on a node of its own) and returns the mock
 evaluator's rewards; the design and learning phases are MOGHS's own, at the paper's
 hyper-parameters (as in search_overhead.py), on this machine. After an untimed warm-up
-(N sleeps at once, twice, so that Ray has started its N worker processes, then one
-episode), the next episodes are timed:
+(rounds of N one-second sleeps at once until a round takes at most 1.1 s, so that Ray
+has started its N worker processes, then one episode), the next episodes are timed:
 
     wall time per evaluation = wall time / (episodes x N)
     ideal                    = sleep / N
@@ -115,16 +115,30 @@ class SleepingEvaluator(Evaluator):
         pass
 
 
+def warm_up(executor, n: int, sleep: float = 1.0, slack: float = 0.1, rounds: int = 20) -> int:
+    """Rounds of N sleeps at once until one takes at most ``slack`` more than a sleep.
+
+    Ray starts worker processes a few at a time (its startup concurrency is the core
+    count), and a worker that is still starting makes its task wait: on 2 cores with
+    N = 64 the first rounds take 2.3-2.5 sleeps. Timing before all N run would charge
+    that one-off start to the search. Returns the rounds it took (at most ``rounds``).
+    """
+    for round_ in range(rounds):
+        start = time.perf_counter()
+        gather(executor, [unit_key("warm-up", round_, i) for i in range(n)], sleep_unit,
+               [(sleep, [])] * n)
+        if time.perf_counter() - start <= sleep + slack:
+            return round_ + 1
+    return rounds
+
+
 def scaling(n: int, sleep: float, episodes: int, seed: int) -> dict:
     ray = import_ray()
     ray.init(num_cpus=n, include_dashboard=False, logging_level=logging.WARNING,
              log_to_driver=False)
     executor = RayExecutor("auto")
     try:
-        # Ray starts worker processes a few at a time; have all N running before timing
-        for round_ in range(2):
-            gather(executor, [unit_key("warm-up", round_, i) for i in range(n)], sleep_unit,
-                   [(1.0, [])] * n)
+        warm_rounds = warm_up(executor, n)
         settings = SearchSettings(algo="moghs", tasks=["mock_a", "mock_b"], episodes=PAPER_EPISODES,
                                   seed=seed, evaluator="mock", batch=n, algo_overrides=dict(PAPER))
         algo, _ = build(settings)
@@ -145,7 +159,8 @@ def scaling(n: int, sleep: float, episodes: int, seed: int) -> dict:
                 efficiency=(sleep / n) / per_eval,
                 design=statistics.median(t["design"] for t in timed),
                 evaluate=statistics.median(t["evaluate"] for t in timed),
-                learn=statistics.median(t["learn"] for t in timed), driver=driver)
+                learn=statistics.median(t["learn"] for t in timed), driver=driver,
+                warm_rounds=warm_rounds)
 
 
 def measure_presets(presets: list[str], threads: int, seed: int) -> dict[str, tuple[float, int]]:
@@ -199,7 +214,7 @@ def main(argv=None) -> int:
         print(f"{n:>5} {r['wall']:>8.2f} {r['per_eval']:>8.4f} {r['ideal']:>8.4f} "
               f"{r['efficiency']:>7.3f} {mark:>9} {r['design']:>9.3f} {r['evaluate']:>11.3f} "
               f"{r['driver']:>9.3f} {r['learn']:>8.3f} {args.sleep / r['evaluate']:>9.3f} "
-              f"{needs:>8.1f}",
+              f"{needs:>8.1f}   (warm-up: {r['warm_rounds']} rounds)",
               flush=True)
     if args.no_projection:
         return 0
