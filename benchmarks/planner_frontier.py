@@ -13,7 +13,12 @@ its cost is the mean number of physics steps per evaluation, which the planner
 counts exactly (no timing noise), and the mean seconds per evaluation, which
 depend on the machine and on what else runs. The non-dominated configurations
 (no other has at least the reward at no more steps, and one of them strictly
-better) are marked in the table and the figure.
+better) are marked in the table and the figure. Against ``paper`` each configuration
+also gets its paired difference on the same cases with a standard error stratified by
+task (``spin``'s rewards spread over units, so differences of the mean below about 0.2
+are the seeds' luck), and its task gap, the RMS over the tasks of each task's paired
+difference: how far it is from scoring what ``paper`` scores, which is what a search
+preset has to do.
 
 Writes to ``--out`` (default ``results/planner-frontier``):
 
@@ -30,7 +35,7 @@ threads. Configurations run in grid order, so the reference (``paper``) comes
 first and ``--configs`` picks a subset.
 
     python benchmarks/planner_frontier.py [--out DIR] [--workers 2] [--configs a,b]
-                                          [--list]
+                                          [--tasks t,u] [--seeds 0,1,2] [--list]
 """
 
 from __future__ import annotations
@@ -102,9 +107,9 @@ GRID: list[tuple[str, dict]] = [
                                    horizon_scale=0.75)),
     # the sampling noise of the warm-started plan (the original's warm_start_std is 0.25)
     ("mppi-s16-pt2-ws0.5-r1", dict(first_samples=32, samples=16, plan_timestep=2,
-                                   warm_start_std=0.5)),
+                                   warm_start_std=0.5)),  # fast
     ("mppi-s16-pt2-ws1-r1", dict(first_samples=32, samples=16, plan_timestep=2,
-                                 warm_start_std=1.0)),  # fast
+                                 warm_start_std=1.0)),  # fast in session 9 and 10
     ("mppi-s16-pt2-ws0.75-r1", dict(first_samples=32, samples=16, plan_timestep=2,
                                     warm_start_std=0.75)),
     ("mppi-s32-pt4-ws1-r1", dict(first_samples=32, samples=32, plan_timestep=4,
@@ -122,6 +127,19 @@ GRID: list[tuple[str, dict]] = [
     # did best at 0.5 and spin at 1.5
     ("mppi-s16-pt2-ws1-sp2-r1", dict(first_samples=32, samples=16, plan_timestep=2,
                                      warm_start_std=1.0, warm_start_spread=2.0)),
+    # predictive sampling keeps the current plan as sample 0: with fast's high noise an update
+    # whose samples are all worse than the plan keeps it, where MPPI (kappa 1, nearly an
+    # argmax over the noisy samples only) replaces it with the best of them
+    ("ps-s16-pt2-ws1-r1", dict(sampler="ps", first_samples=32, samples=16, plan_timestep=2,
+                               warm_start_std=1.0)),
+    ("ps-s16-pt2-ws1.5-r1", dict(sampler="ps", first_samples=32, samples=16, plan_timestep=2,
+                                 warm_start_std=1.5)),
+    # around noise 0.5, the noise at which flat and spin score what paper's do (paired
+    # differences -0.07 +- 0.11 and -0.10 +- 0.47)
+    ("ps-s16-pt2-ws0.5-r1", dict(sampler="ps", first_samples=32, samples=16, plan_timestep=2,
+                                 warm_start_std=0.5)),
+    ("mppi-s16-pt2-ws0.5-sp2-r1", dict(first_samples=32, samples=16, plan_timestep=2,
+                                       warm_start_std=0.5, warm_start_spread=2.0)),
 ]
 
 FIELDS = ["config", "design", "task", "seed", "reward", "valid", "reason", "physics_steps",
@@ -142,6 +160,9 @@ class Point:
     compared: float | None = None  # mean reward over the compared tasks (None: not all run)
     compared_steps: float | None = None
     non_dominated: bool = False
+    vs_paper: float | None = None  # compared reward minus paper's, paired (same cases)
+    vs_paper_se: float | None = None  # its standard error, stratified by task
+    task_gap: float | None = None  # RMS over the tasks of each task's paired difference
 
 
 def planner(overrides: dict) -> PlannerConfig:
@@ -187,6 +208,9 @@ def check_configs(out: Path, grid: list[tuple[str, dict]]) -> None:
     if stored.get("world_version", WORLD_VERSION) != WORLD_VERSION:
         sys.exit(f"{out} holds evaluations of world version {stored['world_version']}, this is "
                  f"version {WORLD_VERSION}; use another --out")
+    if stored and stored.get("seeds", [0, 1, 2]) != list(SEEDS):  # before --seeds: 0, 1, 2
+        sys.exit(f"{out} holds the workload of seeds {stored.get('seeds', [0, 1, 2])}, not "
+                 f"{list(SEEDS)}; use another --out")
     defaults = dataclasses.asdict(PlannerConfig())
     for name, fields in now.items():
         old = stored.get("configs", {}).get(name)
@@ -196,8 +220,8 @@ def check_configs(out: Path, grid: list[tuple[str, dict]]) -> None:
             sys.exit(f"{out}: configuration '{name}' changed since its evaluations were made "
                      f"({old} -> {fields}); rename it or use another --out")
     merged = {**stored.get("configs", {}), **now}
-    path.write_text(json.dumps({"world_version": WORLD_VERSION, "configs": merged}, indent=1,
-                               sort_keys=True) + "\n")
+    path.write_text(json.dumps({"world_version": WORLD_VERSION, "seeds": list(SEEDS),
+                                "configs": merged}, indent=1, sort_keys=True) + "\n")
 
 
 def summarise(rows: list[dict], grid: list[tuple[str, dict]],
@@ -231,8 +255,42 @@ def summarise(rows: list[dict], grid: list[tuple[str, dict]],
     shown = [p for p in marked if p.compared is not None]
     return [dataclasses.replace(p, non_dominated=p.compared is not None and not any(
         q.compared >= p.compared and q.compared_steps <= p.compared_steps
-        and (q.compared > p.compared or q.compared_steps < p.compared_steps) for q in shown))
+        and (q.compared > p.compared or q.compared_steps < p.compared_steps) for q in shown),
+        **(dict(zip(("vs_paper", "vs_paper_se", "task_gap"),
+                    paired_difference(rows, p.name, tasks)))
+           if p.compared is not None else {}))
         for p in marked]
+
+
+def paired_difference(rows: list[dict], name: str, tasks: tuple[str, ...],
+                      reference: str = "paper") -> tuple[float | None, ...]:
+    """How far ``name``'s compared reward lies above the reference's, how sure that is, and
+    how far its rewards lie from the reference's task by task.
+
+    Both planned the same (design, task, seed) cases, so the difference is taken case by
+    case; its standard error is stratified by task (each task is an equal part of the mean,
+    and the tasks differ in spread by an order of magnitude: `spin`'s rewards range over
+    several units where `jump`'s hardly move), sqrt(sum_t var_t / n_t) / T. A difference
+    within about two standard errors cannot be told from the seeds' luck.
+
+    The mean can match while the tasks do not: more sampling noise loses on the walking
+    tasks what it gains on `spin`. The third value, the root mean square over the tasks
+    of each task's mean paired difference, is 0 only for a planner that scores what the
+    reference scores on every task: what a search preset needs, whose rewards rank
+    designs in place of the reference's.
+    """
+    def by_case(config):
+        return {(r["design"], r["task"], r["seed"]):
+                float(r["reward"]) if r["valid"] == "True" else INVALID_REWARD
+                for r in rows if r["config"] == config and r["task"] in tasks}
+    mine, ref = by_case(name), by_case(reference)
+    if not tasks or not ref or set(mine) != set(ref):
+        return None, None, None
+    per_task = [np.array([mine[c] - ref[c] for c in mine if c[1] == t]) for t in tasks]
+    diff = float(np.mean([d.mean() for d in per_task]))
+    var = sum(d.var(ddof=1) / len(d) for d in per_task if len(d) > 1)
+    gap = float(np.sqrt(np.mean([d.mean() ** 2 for d in per_task])))
+    return diff, float(np.sqrt(var)) / len(tasks), gap
 
 
 def compared_tasks(rows: list[dict]) -> tuple[str, ...]:
@@ -252,7 +310,8 @@ def write_tables(out: Path, points: list[Point], grid: list[tuple[str, dict]],
     paper = next((p for p in points if p.name == "paper" and p.compared is not None), None)
     cols = ["config", "evaluations", "invalid", "mean_reward", "compared_reward", "compared_steps",
             "physics_steps", "seconds",
-            "steps_vs_paper", "reward_vs_paper", *[f"reward_{t}" for t in TASKS], "non_dominated",
+            "steps_vs_paper", "reward_vs_paper", "reward_vs_paper_se", "task_gap",
+            *[f"reward_{t}" for t in TASKS], "non_dominated",
             "fields"]
     with (out / "table.csv").open("w", newline="") as f:
         w = csv.writer(f)
@@ -267,6 +326,8 @@ def write_tables(out: Path, points: list[Point], grid: list[tuple[str, dict]],
                         if paper and p.compared is not None else "",
                         f"{p.compared - paper.compared:+.4f}" if paper and p.compared is not None
                         else "",
+                        "" if p.vs_paper_se is None else f"{p.vs_paper_se:.4f}",
+                        "" if p.task_gap is None else f"{p.task_gap:.4f}",
                         *[f"{p.per_task[t]:.4f}" if t in p.per_task else "" for t in TASKS],
                         p.non_dominated, json.dumps(overrides[p.name], sort_keys=True)])
     lines = [f"# Planner frontier (world version {WORLD_VERSION})", "",
@@ -277,15 +338,23 @@ def write_tables(out: Path, points: list[Point], grid: list[tuple[str, dict]],
              "one planner thread, two evaluations running at once. `*`: non-dominated on the "
              f"compared tasks ({', '.join(tasks) or 'none yet'}"
              + ("" if tasks == TASKS else ": the workload is not complete yet, so configurations "
-                "are compared on the tasks the reference `paper` has finished") + ").", "",
+                "are compared on the tasks the reference `paper` has finished") + "). "
+             "`vs paper`: the compared reward minus `paper`'s on the same cases, ± its "
+             "standard error (stratified by task); within about two standard errors the "
+             "difference is the seeds' luck. `task gap`: the root mean square over the tasks "
+             "of each task's paired difference (0: `paper`'s rewards on every task).", "",
              "| config | evals | invalid | mean reward (all its evals) | compared reward | "
-             "steps/eval | s/eval | steps vs paper | " + " | ".join(TASKS) + " | fields |",
-             "|---|---|---|---|---|---|---|---|" + "---|" * len(TASKS) + "---|"]
+             "vs paper | task gap | steps/eval | s/eval | steps vs paper | " + " | ".join(TASKS)
+             + " | fields |",
+             "|---|---|---|---|---|---|---|---|---|---|" + "---|" * len(TASKS) + "---|"]
     for p in points:
         star = (" *" if p.non_dominated else "") + ("" if p.complete else " (partial)")
         lines.append(
             f"| {p.name}{star} | {p.evaluations} | {p.invalid} | {p.mean_reward:.3f} | "
             + ("" if p.compared is None else f"{p.compared:.3f}") + " | "
+            + ("" if p.vs_paper is None or p.name == "paper"
+               else f"{p.vs_paper:+.3f} ± {p.vs_paper_se:.3f}") + " | "
+            + ("" if p.task_gap is None or p.name == "paper" else f"{p.task_gap:.3f}") + " | "
             f"{p.steps:,.0f} | {p.seconds:.2f} | "
             + (f"{p.compared_steps / paper.compared_steps:.3f}"
                if paper and p.compared is not None else "") + " | "
@@ -331,8 +400,16 @@ def main() -> None:
     ap.add_argument("--tasks", help="comma-separated tasks of the workload to run now (default: "
                     "all); the rest can follow in a later call, the table marks configurations "
                     "whose workload is incomplete as partial")
+    ap.add_argument("--seeds", default="0,1,2",
+                    help="planner seeds of the workload (default 0,1,2; another set is another "
+                         "workload: give it its own --out)")
     ap.add_argument("--list", action="store_true", help="print the grid and exit")
     args = ap.parse_args()
+    global SEEDS
+    try:
+        SEEDS = tuple(int(x) for x in args.seeds.split(","))
+    except ValueError:
+        sys.exit(f"--seeds: expected comma-separated integers, got {args.seeds!r}")
     grid = GRID
     if args.configs:
         wanted = args.configs.split(",")

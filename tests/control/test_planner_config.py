@@ -70,7 +70,7 @@ def test_the_presets_are_the_original_planners():
     # fast and quick: the original's MPPI with fewer samples on a coarser planning model
     # (the frontier's choice)
     assert PRESETS["fast"] == dataclasses.replace(paper, first_samples=32, samples=16,
-                                                  plan_timestep=2, warm_start_std=1.0)
+                                                  plan_timestep=2, warm_start_std=0.5)
     assert PRESETS["quick"] == dataclasses.replace(paper, first_samples=16, samples=8,
                                                    plan_timestep=4, horizon_scale=0.75)
     assert set(PRESETS) == {"paper", "fast", "quick", "tiny"}

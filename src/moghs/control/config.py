@@ -254,14 +254,17 @@ PRESETS: dict[str, PlannerConfig] = {
     # CEM and cubic-spline knots.
     # fast: for searches with planner objectives, at <= 1/8 of paper's physics steps
     # (268,288 per evaluation at horizon 16): 16 samples per update on a model with 2x the
-    # world's step (contacts exactly the world's), with 4x the original's sampling noise
-    # on the warm-started plan (warm_start_std 1.0; few samples need larger steps to find
-    # what 64 find with small ones). Over the frontier's whole workload it scores 4.555
-    # (paper 4.562): spin 5.36 (paper 4.02), flat 4.74, frozen 4.35, wall 4.33 (paper
-    # 5.25, 4.78, 4.77). With the original noise (the fast of session 8) 3.973, spin 2.17
-    # and flat 4.75; noise 1.5 scores 4.626 by spinning faster still (6.11) while flat falls
-    # to 4.56, so it is not used: the mean would rise by giving up the other objectives.
-    "fast": PlannerConfig(first_samples=32, samples=16, plan_timestep=2, warm_start_std=1.0),
+    # world's step (contacts exactly the world's), with twice the original's sampling noise
+    # on the warm-started plan (warm_start_std 0.5; few samples need larger steps to find
+    # what 64 find with small ones). Chosen as the planner whose rewards lie closest to
+    # paper's task by task, since a search preset stands in for paper in ranking designs:
+    # over the frontier's workload its paired differences from paper are flat -0.07 +- 0.11,
+    # frozen -0.22, wall -0.34, jump 0.00, spin -0.10 +- 0.47 (task gap, their RMS, 0.19;
+    # every other configuration at <= 1/8 of the steps 0.29 or more). Its workload mean is
+    # 4.417 (paper 4.562, -0.146 +- 0.099). Noise 1.0 (the fast of session 9) scored a mean
+    # of 4.555 only by spinning (spin +1.34 +- 0.77) while it walked worse (flat -0.51 +-
+    # 0.14, frozen -0.42, wall -0.44; task gap 0.70): a planner for spin, not paper's rewards.
+    "fast": PlannerConfig(first_samples=32, samples=16, plan_timestep=2, warm_start_std=0.5),
     # quick: for demos and CI, on which the README Flat design walks: 8 samples per update on
     # a model with 4x the world's step, over 3/4 of each task's horizon (51,968 steps at
     # horizon 16, 1/43 of paper's). Against the previous quick (4 samples at 2x the step over
