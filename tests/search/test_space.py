@@ -192,6 +192,32 @@ def test_same_key_different_children_each_graph_gets_its_own(terrestrial):
     assert design_key(terrestrial.derive(list(r2) + [rule])) == kids2[rule][0]
 
 
+def test_bound_is_the_same_for_every_node_order_of_a_key(terrestrial):
+    """Rollouts pass the child graph they hold to steps_to_complete, which caches the bound
+    per key: that is sound only if no node order of the key gives another value."""
+    found = find_key_collision_with_different_children(terrestrial, random.Random(0))
+    assert found is not None
+    key, (g1, _), (g2, _), _ = found
+    assert signature(g1) != signature(g2)
+    assert DesignSpace(terrestrial)._bound(g1) == DesignSpace(terrestrial)._bound(g2)
+
+
+def test_a_held_graph_spares_rebuilding_an_evicted_one(terrestrial, monkeypatch):
+    space = DesignSpace(terrestrial, graph_cache=2)
+    rng = random.Random(4)
+    states, rules = random_derivation(terrestrial, space, rng, max_len=12)
+    expected = [DesignSpace(terrestrial)._bound(g) for _, g in states]
+    rebuilt = []
+    derive = terrestrial.derive
+    monkeypatch.setattr(terrestrial, "derive", lambda r: rebuilt.append(r) or derive(r))
+    space._lower_bound.clear()
+    assert [space.steps_to_complete(k, g) for k, g in states] == expected
+    assert rebuilt == []  # every graph but the last two had left the cache
+    space._lower_bound.clear()
+    assert [space.steps_to_complete(k) for k, _ in states] == expected
+    assert len(rebuilt) >= len(states) - 3  # without a graph, evicted ones are rebuilt
+
+
 def test_different_rule_orders_share_a_key(terrestrial):
     """The DAG premise: the same graph reached by two rule orders gets one key."""
     k1 = design_key(terrestrial.derive([0, 11, 1]))

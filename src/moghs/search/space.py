@@ -169,15 +169,21 @@ class DesignSpace:
         """Complete and free of self-collision: the designs that get evaluated."""
         return self.is_terminal(key) and not self.self_collides(key)
 
-    def steps_to_complete(self, key: str) -> float:
+    def steps_to_complete(self, key: str, graph: Graph | None = None) -> float:
         """A lower bound on the rules still needed to complete the design (inf: never).
 
         Lets the search drop states that cannot be completed within its depth
         limit, instead of discovering that one 40-step rollout at a time.
+
+        ``graph``: any graph of the key. The bound counts nodes, edges and labels, so
+        every node order gives the same value, and a caller that holds a child graph
+        spares the key's first derivation from being rebuilt when the bounded graph
+        cache has dropped it: in a long batched run (B = 32, 4.6 million states) that
+        rebuilding was a quarter of the design phase.
         """
         lb = self._lower_bound.get(key)
         if lb is None:
-            lb = self._lower_bound[key] = self._bound(self.graph(key))
+            lb = self._lower_bound[key] = self._bound(self.graph(key) if graph is None else graph)
         return lb
 
     def _bound(self, g: Graph) -> float:

@@ -164,7 +164,7 @@ class NSGA2Search(Algorithm):
             self._options.move_to_end(rules)
             return options, None
         kids = self.space.children(g, rules, key)
-        kids = {a: c for a, c in kids.items() if self.space.steps_to_complete(c[0]) <= left}
+        kids = {a: c for a, c in kids.items() if self.space.steps_to_complete(*c) <= left}
         options = tuple((a, c[0]) for a, c in kids.items())
         self._options[rules] = options
         if len(self._options) > OPTION_CACHE:

@@ -115,7 +115,7 @@ def lockstep_rollouts(space: DesignSpace, rng: np.random.Generator, k: int, dept
                 kids = hooks.child_filter(r.key, kids)
             # children that provably cannot be completed within the depth limit
             left = depth - len(r.rules) - 1
-            kids = {a: c for a, c in kids.items() if space.steps_to_complete(c[0]) <= left}
+            kids = {a: c for a, c in kids.items() if space.steps_to_complete(*c) <= left}
             if not kids:
                 fail(i, r, "no_action")
                 continue
