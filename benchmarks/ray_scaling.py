@@ -33,8 +33,18 @@ designs (one planner task each, all at once; `design` is scored on the driver), 
 
 next to the paper's 20 h (2000 evaluations one after another on a 64-core machine).
 
+The mock search of (1) is a few episodes old, and a young search designs fast. A long
+batched search does not: its design phase grows with the design DAG and with B (B slots,
+each under its own preference, visit more states than the bounded graph and feature
+caches hold). So a second table (``--design-from RUN``, default the B = 32 run of
+``results/batch-quality/b32`` where it exists) takes the design seconds per slot and the
+learning seconds per episode that a real batched run recorded (medians over its episodes)
+(design-height, the same MOGHS; one core each, with another search on the other core),
+and projects with B such design slots per episode.
+
     python benchmarks/ray_scaling.py [--cpus 4,16,64] [--sleep 2] [--episodes 3]
                                      [--presets paper,fast,quick,tiny] [--no-projection]
+                                     [--design-from RUN]
 
 A quick check: ``--cpus 4 --episodes 2 --presets tiny``. N = 64 starts 64 worker
 processes; on a small machine run it for a few episodes only.
@@ -70,6 +80,25 @@ PAPER = dict(num_samples=16, depth=40, opt_iter=25, batch_size=32, num_weights=1
 PAPER_EPISODES = 2000
 PAPER_HOURS = 20.0  # the paper's flat-design search on a 64-core machine
 TARGETS = {16: 0.8, 64: 0.6}
+REAL_RUN = Path("results/batch-quality/b32/runs/moghs-s0")
+
+
+def recorded_phases(run: Path) -> tuple[float, float, int, int]:
+    """(design seconds per slot, learning seconds per episode, B, episodes): the medians
+    over every episode a run recorded, what a long batched search spends on its driver
+    (medians, since a shared machine stalls now and then: one episode of the B = 32 run
+    took 1,643 s of design where its neighbours took 240-330 s)."""
+    from moghs.experiments.store import RunStore
+    store = RunStore.open(run, readonly=True)
+    try:
+        batch = int(store.settings.get("batch", 1))
+        timings = [t for _, _, t in store.episode_infos()]
+    finally:
+        store.close()
+    if not timings:
+        raise SystemExit(f"{run}: no episodes recorded yet")
+    return (statistics.median(t["design"] for t in timings) / batch,
+            statistics.median(t["learn"] for t in timings), batch, len(timings))
 
 
 def sleep_unit(seconds: float, rewards: list) -> list:
@@ -192,6 +221,9 @@ def main(argv=None) -> int:
     p.add_argument("--project-threads", type=int, default=1,
                    help="planner threads of one evaluation in the projection (default 1)")
     p.add_argument("--no-projection", action="store_true")
+    p.add_argument("--design-from", type=Path, default=REAL_RUN,
+                   help="a batched run whose recorded design and learning seconds give the "
+                        f"second projection (default {REAL_RUN}, where it exists)")
     args = p.parse_args(argv)
     from moghs.control.config import PRESETS
     ray = import_ray()
@@ -241,6 +273,22 @@ def main(argv=None) -> int:
               f"{PAPER_HOURS:>5.0f} h")
     print(f"({PAPER_EPISODES} evals: the paper's budget, {episodes} episodes of {b}; "
           f"{PAPER_EPISODES} episodes: {PAPER_EPISODES * b} evaluations)")
+    if args.design_from is None or not (args.design_from / "run.sqlite").exists():
+        print(f"(no second projection: {args.design_from} holds no run)")
+        return 0
+    slot, learn, run_b, run_episodes = recorded_phases(args.design_from)
+    design = slot * b
+    print()
+    print(f"projection with a long search's driver: {args.design_from} (B = {run_b}, "
+          f"{run_episodes} episodes) recorded (medians) {slot:.2f} s of design per "
+          f"slot and {learn:.2f} s of learning per episode; per episode: one evaluation + Ray's part "
+          f"{ray_part:.2f} s + {b} design slots {design:.1f} s + learning {learn:.2f} s")
+    print(f"{'preset':>8} {'eval s':>8} {'episode s':>10} {f'{PAPER_EPISODES} evals':>12} "
+          f"{'driver share':>13} {'paper':>6}")
+    for name, (seconds, _) in timings.items():
+        episode = seconds + ray_part + design + learn
+        print(f"{name:>8} {seconds:>8.2f} {episode:>10.2f} {episodes * episode / 3600:>10.3f} h "
+              f"{(design + learn) / episode:>12.1%} {PAPER_HOURS:>5.0f} h")
     return 0
 
 
