@@ -38,9 +38,9 @@ batched search does not: its design phase grows with the design DAG and with B (
 each under its own preference, visit more states than the bounded graph and feature
 caches hold). So a second table (``--design-from RUN``, default the B = 32 run of
 ``results/batch-quality/b32`` where it exists) takes the design seconds per slot and the
-learning seconds per episode that a real batched run recorded (medians over its episodes)
-(design-height, the same MOGHS; one core each, with another search on the other core),
-and projects with B such design slots per episode.
+learning seconds per episode that a real batched run recorded (medians over its episodes;
+design-height, the same MOGHS, one core each with another search on the other core), and
+projects with B such design slots per episode.
 
     python benchmarks/ray_scaling.py [--cpus 4,16,64] [--sleep 2] [--episodes 3]
                                      [--presets paper,fast,quick,tiny] [--no-projection]
@@ -89,7 +89,7 @@ def recorded_phases(run: Path) -> tuple[float, float, int, int]:
     (medians, since a shared machine stalls now and then: one episode of the B = 32 run
     took 1,643 s of design where its neighbours took 240-330 s)."""
     from moghs.experiments.store import RunStore
-    store = RunStore.open(run, readonly=True)
+    store = RunStore.open(run, readonly=True)  # RunError where it holds no run
     try:
         batch = int(store.settings.get("batch", 1))
         timings = [t for _, _, t in store.episode_infos()]
@@ -273,10 +273,12 @@ def main(argv=None) -> int:
               f"{PAPER_HOURS:>5.0f} h")
     print(f"({PAPER_EPISODES} evals: the paper's budget, {episodes} episodes of {b}; "
           f"{PAPER_EPISODES} episodes: {PAPER_EPISODES * b} evaluations)")
-    if args.design_from is None or not (args.design_from / "run.sqlite").exists():
-        print(f"(no second projection: {args.design_from} holds no run)")
+    from moghs.experiments.store import RunError
+    try:
+        slot, learn, run_b, run_episodes = recorded_phases(args.design_from)
+    except RunError as exc:
+        print(f"(no second projection: {exc})")
         return 0
-    slot, learn, run_b, run_episodes = recorded_phases(args.design_from)
     design = slot * b
     print()
     print(f"projection with a long search's driver: {args.design_from} (B = {run_b}, "
