@@ -197,13 +197,14 @@ SEARCH = dict(algo="moghs", tasks=["flat", "design"], episodes=3, seed=2, preset
                                   num_weights=3, torch_threads=1))
 
 
-def _drive(path, executor=None):
+def _drive(path, executor=None, **algo_overrides):
     """A search driven into a run store as ``moghs search`` does; its evaluations as rows,
     and how many times each (episode, slot) was handed to the store."""
     from moghs.experiments.runs import drive
     from moghs.experiments.store import RunStore
     from moghs.search import SearchSettings
-    settings = SearchSettings(**SEARCH)
+    settings = SearchSettings(**dict(SEARCH, algo_overrides={**SEARCH["algo_overrides"],
+                                                             **algo_overrides}))
     store = RunStore.create(path, settings.to_json())
     commits: dict[tuple[int, int], int] = {}
     record = store.record_evaluation
@@ -239,6 +240,13 @@ def _check(rows, commits, local_search):
 def test_a_batched_search_on_the_cluster_makes_the_local_evaluations(cluster, local_search,
                                                                       tmp_path):
     _check(*_drive(tmp_path / "run", cluster.executor), local_search)
+
+
+def test_forked_design_slots_drive_the_cluster_as_they_drive_this_machine(cluster, tmp_path):
+    """MOGHS's forked design workers (children of a Ray driver, which touch nothing of
+    Ray) under the Ray executor: the evaluations of the same search on this machine."""
+    local, _ = _drive(tmp_path / "local", design_workers=2)
+    _check(*_drive(tmp_path / "ray", cluster.executor, design_workers=2), local)
 
 
 def test_a_search_survives_a_worker_killed_and_a_node_removed(cluster, local_search,

@@ -112,8 +112,16 @@ class DWeightsConfig(GHSConfig):
 class MOGHSConfig(GHSConfig):
     num_weights: int = 10  # N_w weights per learning step
     weight_norm: str = "l1"
+    # 0: a batch's slots designed one after another, each seeing what the earlier found;
+    # n >= 1: each from the episode's starting state, in n forked processes (moghs.py)
+    design_workers: int = 0
 
     def __post_init__(self):
         super().__post_init__()
         _need(self.num_weights >= 1, "num_weights", "at least 1", self.num_weights)
         _need(self.weight_norm in ("l1", "l2"), "weight_norm", "l1 or l2", self.weight_norm)
+        _need(_whole(self.design_workers) and self.design_workers >= 0, "design_workers",
+              "0 (slots one after another) or a number of processes", self.design_workers)
+        _need(self.design_workers == 0 or self.batch > 1, "design_workers",
+              "0 with --batch 1 (it forks the slots of a batch, and there is one slot)",
+              self.design_workers)

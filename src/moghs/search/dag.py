@@ -143,8 +143,13 @@ class DesignDAG:
         log, self.log = self.log, []
         return log
 
-    def replay(self, log, on_derivation=None) -> None:
-        """Apply logged operations (from :meth:`take_log`) in order."""
+    def replay(self, log, on_derivation=None, keep_log: bool = False) -> None:
+        """Apply logged operations (from :meth:`take_log`) in order.
+
+        ``keep_log``: log the operations that changed something, as if they had been made
+        here (a forked design worker's operations merged into the driver's DAG); otherwise
+        the log is left empty (a resumed run, whose records already hold them).
+        """
         for op in log:
             kind = op[0]
             if kind == "x":
@@ -159,7 +164,8 @@ class DesignDAG:
                 self.mark_invalid(op[1], op[2])
             else:
                 raise ValueError(f"unknown DAG operation {kind!r}")
-        self.log = []
+        if not keep_log:
+            self.log = []
 
     # -- learning targets (spec §4.7) -----------------------------------------
     def targets(self, keys: list[str], weights: np.ndarray) -> np.ndarray:

@@ -119,6 +119,14 @@ class DesignSpace:
         for key, rules in log:
             self._derivation.setdefault(key, tuple(rules))
 
+    def merge_log(self, log) -> None:
+        """Take another copy's :meth:`take_log` (a forked design worker's) as if its keys had
+        been made known here: a key new here gets that first derivation, and is logged."""
+        for key, rules in log:
+            if key not in self._derivation:
+                self._derivation[key] = rules = tuple(rules)
+                self._log.append((key, rules))
+
     def derivation(self, key: str) -> tuple[int, ...]:
         """The rule sequence that first reached this key (rebuilds its representative)."""
         return self._derivation[key]

@@ -18,9 +18,24 @@ evaluation still answers a fresh preference, as with B = 1, and the batch costs 
 design phases (cheap next to B evaluations). From the same state, slot 0 draws
 exactly what B = 1 would, and a batch's episode record has B = 1's form (the
 DAG log covers the batch).
+
+Forked slots (``design_workers = n``, n ≥ 1, for B > 1): the slots of a batch no longer
+run one after another. Each starts from the state of the episode's start, with a random
+stream of its own (seeded from the run's stream), in one of n forked copies of the driver
+(:mod:`moghs.search.forked`); what each slot's rollouts add to the DAG and the design
+space is then merged in slot order, and the slots take their designs in slot order, the
+best candidate that no earlier slot took (another round, run on the merged state, when
+none is left). The design phase of a large batch is the driver's longest phase (32 slots
+at 7.4 s each in the B = 32 run of ``results/batch-quality``); forked, it takes the
+longest slot's time on enough cores instead of the sum. A slot no longer sees what the
+earlier slots of its batch found (an invalid state they marked, a key's first route), so
+the search is a different one from ``design_workers = 0``'s; but it is one search for
+every n ≥ 1: n says only how many cores compute it.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import torch
@@ -30,10 +45,25 @@ from moghs.config import ConfigError
 from ..config import MOGHSConfig
 from ..dag import DesignDAG
 from ..evaluator import EvalRequest
+from ..forked import forked_map
 from ..weights import sample_weights
 from .base import Proposal, SearchError, register_algorithm
 from .learning import Learner, LearningAlgorithm, encodings, schedules
-from .rollouts import EpisodeMemo, RolloutHooks, lockstep_rollouts
+from .rollouts import Candidate, EpisodeMemo, RolloutHooks, lockstep_rollouts
+
+
+@dataclasses.dataclass
+class _SlotDesign:
+    """What a forked slot's design phase sends back: its choices, and what its rollouts
+    taught the DAG, the design space and the failure counts (to merge in slot order)."""
+    weight: np.ndarray
+    num_samples: int
+    candidates: list[Candidate]
+    values: dict[str, float]  # its scores, for another round on the merged state
+    rng_state: dict
+    dag_log: list
+    space_log: list
+    counts: dict
 
 
 @register_algorithm("moghs", "multi-objective GHS: one universal heuristic V(d, w) over sampled preferences")
@@ -88,6 +118,8 @@ class MOGHS(LearningAlgorithm):
     def propose_batch(self, episode: int) -> list[Proposal]:
         c = self.config
         eps, eps_sample = self._eps = schedules(c, episode)
+        if c.design_workers:
+            return self._propose_forked(episode, eps, eps_sample)
         out: list[Proposal] = []
         memo = EpisodeMemo()
         for _ in range(c.batch):
@@ -101,16 +133,67 @@ class MOGHS(LearningAlgorithm):
         w = sample_weights(self.rng, self.m, norm=c.weight_norm).astype(np.float32)
         self._w = w
         k = 1 if self.rng.random() < eps_sample else c.num_samples
-        score = self._score_under(w)
         values: dict[str, float] = {}  # this slot's scores, for its further rounds
-        cands, rounds = [], 0
+        cands = self._more_rounds(episode, self.rng, w, k, eps, [], taken, memo, values)
+        return self._choose(cands, taken, w, k, eps, eps_sample)
+
+    def _more_rounds(self, episode, rng, w, k, eps, cands, taken, memo, values, rounds=0):
+        """Rounds of K rollouts until a candidate is not in ``taken``."""
+        c = self.config
+        score = self._score_under(w)
+        cands = list(cands)
         while not any(cd.key not in taken for cd in cands):
             if rounds == c.max_trials:
                 raise SearchError(f"episode {episode}: {rounds} rounds of rollouts found no design "
                                   f"that is not already in the batch of {c.batch} (lower --batch)")
             rounds += 1
-            cands += lockstep_rollouts(self.space, self.rng, k, c.depth, eps, score, c.max_trials,
+            cands += lockstep_rollouts(self.space, rng, k, c.depth, eps, score, c.max_trials,
                                        self._hooks(), self.counts, memo, values)
+        return cands
+
+    def _propose_forked(self, episode, eps, eps_sample) -> list[Proposal]:
+        """The batch with every slot designed from the episode's starting state, in
+        ``design_workers`` forked copies of this process (module docstring)."""
+        c = self.config
+        seeds = [int(s) for s in self.rng.integers(0, 2 ** 63 - 1, size=c.batch)]
+
+        def design(seed: int) -> _SlotDesign:  # runs in a forked child
+            self.dag.take_log()
+            self.space.take_log()
+            before = dict(self.counts)
+            rng = np.random.default_rng(seed)
+            w = sample_weights(rng, self.m, norm=c.weight_norm).astype(np.float32)
+            k = 1 if rng.random() < eps_sample else c.num_samples
+            values: dict[str, float] = {}
+            cands = self._more_rounds(episode, rng, w, k, eps, [], set(), EpisodeMemo(), values)
+            counts = {r: n - before.get(r, 0) for r, n in self.counts.items()
+                      if n != before.get(r, 0)}
+            return _SlotDesign(w, k, cands, values, rng.bit_generator.state,
+                               self.dag.take_log(), self.space.take_log(), counts)
+
+        slots = forked_map(design, seeds, c.design_workers)
+        for sd in slots:  # what every slot learnt, in slot order
+            self.space.merge_log(sd.space_log)
+            self.dag.replay(sd.dag_log, self.space.register, keep_log=True)
+            for reason, n in sd.counts.items():
+                self.counts[reason] = self.counts.get(reason, 0) + n
+        out: list[Proposal] = []
+        memo = EpisodeMemo()
+        for sd in slots:
+            taken = {p.request.key for p in out}
+            cands = sd.candidates
+            if not any(cd.key not in taken for cd in cands):
+                rng = np.random.default_rng()
+                rng.bit_generator.state = sd.rng_state
+                cands = self._more_rounds(episode, rng, sd.weight, sd.num_samples, eps, cands,
+                                          taken, memo, sd.values, rounds=1)
+            self._w = sd.weight
+            out.append(self._choose(cands, taken, sd.weight, sd.num_samples, eps, eps_sample))
+        return out
+
+    def _choose(self, cands, taken, w, k, eps, eps_sample) -> Proposal:
+        """The candidate not in ``taken`` that w·V(c, w) ranks first."""
+        c = self.config
         encs = encodings(self.space, self.encoder, [cd.key for cd in cands])
         self.learner.net.eval()
         values = self.learner.net.predict(encs, w)
