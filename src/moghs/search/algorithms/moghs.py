@@ -30,7 +30,12 @@ at 7.4 s each in the B = 32 run of ``results/batch-quality``); forked, it takes 
 longest slot's time on enough cores instead of the sum. A slot no longer sees what the
 earlier slots of its batch found (an invalid state they marked, a key's first route), so
 the search is a different one from ``design_workers = 0``'s; but it is one search for
-every n ≥ 1: n says only how many cores compute it.
+every n ≥ 1: n says only how many cores compute it. That costs work: late in a long
+search most of a slot's time goes to rollouts that end in self-colliding designs and
+restart, and the marks of earlier slots prune those. Measured on episode 21 of the B = 32
+run (benchmarks/design_workers.py, 2 cores): 8.65 s per slot with n = 0, 15.6 s with
+n = 1 (1.8 times the work), 8.5 s with n = 2; so forked slots pay off from about three
+cores on.
 """
 
 from __future__ import annotations
