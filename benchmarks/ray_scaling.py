@@ -45,9 +45,13 @@ projects with B such design slots per episode.
     python benchmarks/ray_scaling.py [--cpus 4,16,64] [--sleep 2] [--episodes 3]
                                      [--presets paper,fast,quick,tiny] [--no-projection]
                                      [--design-from RUN] [--design-workers W]
+                                     [--overlap-learning]
 
 ``--design-workers W`` runs (1) with MOGHS's forked slots (``design_workers = W``; see
-benchmarks/design_workers.py for what they save in a long search).
+benchmarks/design_workers.py for what they save in a long search), ``--overlap-learning``
+with each episode's learning beside the next episode (``overlap_learning``): then an
+episode takes about design + max(evaluation, learning) instead of the sum, and the
+``learn s`` column is what the driver still waits for.
 
 A quick check: ``--cpus 4 --episodes 2 --presets tiny``. N = 64 starts 64 worker
 processes; on a small machine run it for a few episodes only.
@@ -164,7 +168,8 @@ def warm_up(executor, n: int, sleep: float = 1.0, slack: float = 0.1, rounds: in
     return rounds
 
 
-def scaling(n: int, sleep: float, episodes: int, seed: int, design_workers: int = 0) -> dict:
+def scaling(n: int, sleep: float, episodes: int, seed: int, design_workers: int = 0,
+            overlap: bool = False) -> dict:
     ray = import_ray()
     ray.init(num_cpus=n, include_dashboard=False, logging_level=logging.WARNING,
              log_to_driver=False)
@@ -173,7 +178,8 @@ def scaling(n: int, sleep: float, episodes: int, seed: int, design_workers: int 
         warm_rounds = warm_up(executor, n)
         settings = SearchSettings(algo="moghs", tasks=["mock_a", "mock_b"], episodes=PAPER_EPISODES,
                                   seed=seed, evaluator="mock", batch=n,
-                                  algo_overrides=dict(PAPER, design_workers=design_workers))
+                                  algo_overrides=dict(PAPER, design_workers=design_workers,
+                                                      overlap_learning=overlap))
         algo, _ = build(settings)
         evaluator = SleepingEvaluator(settings.tasks, executor, sleep, f"scaling-{n}")
         recorder = MemoryRecorder()
@@ -227,6 +233,9 @@ def main(argv=None) -> int:
     p.add_argument("--design-workers", type=int, default=0,
                    help="MOGHS design_workers: 0 designs the slots one after another (default), "
                         "W >= 1 in W forked processes")
+    p.add_argument("--overlap-learning", action="store_true",
+                   help="MOGHS overlap_learning: each episode learns while the next designs "
+                        "and evaluates")
     p.add_argument("--no-projection", action="store_true")
     p.add_argument("--design-from", type=Path, default=REAL_RUN,
                    help="a batched run whose recorded design and learning seconds give the "
@@ -237,14 +246,15 @@ def main(argv=None) -> int:
     cpus = [int(c) for c in args.cpus.split(",") if c]
     print(f"machine: {os.cpu_count()} cores ({platform.processor() or platform.machine()}); "
           f"ray {ray.__version__}; MOGHS at the paper's hyper-parameters, design_workers "
-          f"{args.design_workers}; sleep {args.sleep} s "
+          f"{args.design_workers}, overlap_learning {args.overlap_learning}; sleep {args.sleep} s "
           f"per evaluation; {args.episodes} timed episodes after 1 warm-up")
     print(f"{'N=B':>5} {'wall s':>8} {'s/eval':>8} {'ideal':>8} {'effic.':>7} {'target':>9} "
           f"{'design s':>9} {'evaluate s':>11} {'(driver)':>9} {'learn s':>8} {'eval eff.':>9} "
           f"{'needs s':>8}   (seconds per episode: medians)")
     rows = []
     for n in cpus:
-        r = scaling(n, args.sleep, args.episodes, args.seed, args.design_workers)
+        r = scaling(n, args.sleep, args.episodes, args.seed, args.design_workers,
+                    args.overlap_learning)
         rows.append(r)
         target = TARGETS.get(n)
         mark = "" if target is None else f">={target}" + (" ok" if r["efficiency"] >= target

@@ -518,7 +518,11 @@ def test_moghs_learning_step_shapes():
     run_search(algo, evaluator, recorder)
     m, n_w, batch = 2, 3, 8
     assert len(calls) == 2 * 2 * 4  # opt_iter steps per episode, both spies
-    for (_, keys, weights, out, fronts), (_, n, wshape, tshape) in zip(calls[0::2], calls[1::2]):
+    # a learning phase looks up all its steps' targets, then takes the steps, in step order
+    looked_up = [c for c in calls if c[0] == "targets"]
+    stepped = [c for c in calls if c[0] == "loss"]
+    assert len(looked_up) == len(stepped)
+    for (_, keys, weights, out, fronts), (_, n, wshape, tshape) in zip(looked_up, stepped):
         assert n == len(keys) <= batch
         assert len(set(keys)) == len(keys)  # sampled without replacement
         assert wshape == (n_w, m) and weights.shape == (n_w, m)

@@ -115,6 +115,9 @@ class MOGHSConfig(GHSConfig):
     # 0: a batch's slots designed one after another, each seeing what the earlier found;
     # n >= 1: each from the episode's starting state, in n forked processes (moghs.py)
     design_workers: int = 0
+    # learning of episode e in a thread beside the design and evaluation of e + 1, whose
+    # design phase therefore asks the network of e - 1 (run.py, learning.py)
+    overlap_learning: bool = False
 
     def __post_init__(self):
         super().__post_init__()
@@ -125,3 +128,8 @@ class MOGHSConfig(GHSConfig):
         _need(self.design_workers == 0 or self.batch > 1, "design_workers",
               "0 with --batch 1 (it forks the slots of a batch, and there is one slot)",
               self.design_workers)
+        _need(isinstance(self.overlap_learning, bool), "overlap_learning", "true or false",
+              self.overlap_learning)
+        _need(not (self.overlap_learning and self.design_workers), "overlap_learning",
+              "false with design_workers (no fork while the learning thread runs)",
+              self.overlap_learning)

@@ -17,6 +17,10 @@ exactly: nothing after step 1 depends on which slots finished first, how many
 workers ran them, or which were evaluated before a kill. B = 1 is the loop as it
 was before batches.
 
+An algorithm that ``overlaps_learning`` (MOGHS's ``overlap_learning``) moves step 3's
+learning after step 4: it starts once the checkpoint is written, in a thread, and the
+next episode's observation waits for it (:func:`_episodes`).
+
 Each episode record also carries, under ``SPACE_LOG``, the first derivation of
 every design state the episode made known (:meth:`DesignSpace.take_log`):
 the heuristic's features depend on a state's node order, so a resumed run must
@@ -231,8 +235,26 @@ def _takes_ids(method) -> bool:
 
 
 def _run(algo, evaluator, recorder, archive, checkpoint_every, on_progress, stop_after, heap):
+    overlap = getattr(algo, "overlaps_learning", False)
+    try:
+        return _episodes(algo, evaluator, recorder, archive, checkpoint_every, on_progress,
+                         stop_after, heap, overlap)
+    finally:
+        if overlap:
+            algo.finish_learning()  # no thread outlives the call (an error: already raised)
+
+
+def _episodes(algo, evaluator, recorder, archive, checkpoint_every, on_progress, stop_after,
+              heap, overlap):
+    """The episode loop. With ``overlap`` (an algorithm's ``overlap_learning``) episode e's
+    learning starts after e's checkpoint and runs in a thread while e + 1 designs (with the
+    weights before it) and evaluates; e + 1's observation waits for it. The checkpoint is
+    taken before the learning's draws, so a resumed run starts that same learning again,
+    and the last episode, which no design phase follows, does not learn."""
     invalid = algo.config.invalid_reward
     start = restore(algo, recorder, archive, invalid, heap)
+    if overlap and 0 < start < algo.episodes:
+        algo.start_learning()  # the restored episode's learning, as the straight run ran it
     batch = algo.batch
     n_evals, eval_seconds, done_here = start * batch, 0.0, 0
     for episode in range(start, algo.episodes):
@@ -259,10 +281,13 @@ def _run(algo, evaluator, recorder, archive, checkpoint_every, on_progress, stop
         heap.settle()
         n_evals += batch
         done_here += 1
+        stop = stop_after is not None and done_here >= stop_after
+        if overlap and not last and not stop:
+            algo.start_learning()
         if on_progress is not None:
             on_progress(Progress(episode + 1, algo.episodes, algo.progress(), archive, n_evals,
                                  eval_seconds, outcomes[-1], batch))
-        if stop_after is not None and done_here >= stop_after:
+        if stop:
             break
     return archive
 

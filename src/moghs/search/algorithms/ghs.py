@@ -146,6 +146,10 @@ class GHS(LearningAlgorithm):
                 elif reward > old:
                     self.v_hat[key] = reward
 
-    def batch_loss(self, keys):
-        targets = np.array([self.v_hat[k] for k in keys], dtype=np.float32)
-        return self.learner.net.loss(encodings(self.space, self.encoder, keys), targets)
+    def batch_inputs(self, keys):
+        return (encodings(self.space, self.encoder, keys),
+                np.array([self.v_hat[k] for k in keys], dtype=np.float32))
+
+    def inputs_loss(self, inputs):
+        encs, targets = inputs
+        return self.learner.net.loss(encs, targets)

@@ -11,7 +11,9 @@ applies an algorithm's ``torch_threads`` for the length of a run
 from __future__ import annotations
 
 import contextlib
+import copy
 import os
+import threading
 
 import numpy as np
 import torch
@@ -77,28 +79,102 @@ class LearningAlgorithm(Algorithm):
         self.rng.bit_generator.state = state["rng"]
         self.learner.load(state["learner"])
         torch.set_rng_state(state["torch_rng"])
+        if self.overlaps_learning:  # a checkpoint is taken with the two nets alike
+            self.designer.load_state_dict(self.learner.net.state_dict())
 
     def progress(self) -> dict:
         return {"eps": self._eps[0]}
 
-    def batch_loss(self, keys: list[str]) -> torch.Tensor:
-        """The training loss on these pool states (may draw from ``self.rng``)."""
+    def batch_inputs(self, keys: list[str]):
+        """What the loss on these pool states needs, drawn and looked up now (may draw from
+        ``self.rng``): the part of a learning step that reads the search's state."""
         raise NotImplementedError
 
-    def learn(self) -> float | None:
-        """``opt_iter`` Adam steps on batches drawn uniformly from the pool; the mean loss."""
+    def inputs_loss(self, inputs) -> torch.Tensor:
+        """The training loss on :meth:`batch_inputs`' result; reads nothing else but the
+        network, so that it may run beside the next design phase (``overlap_learning``)."""
+        raise NotImplementedError
+
+    def batch_loss(self, keys: list[str]) -> torch.Tensor:
+        """The training loss on these pool states (may draw from ``self.rng``)."""
+        return self.inputs_loss(self.batch_inputs(keys))
+
+    def learning_batches(self) -> list:
+        """The inputs of the ``opt_iter`` Adam steps of one learning phase: batches drawn
+        uniformly from the pool, in the order (and with the draws) the steps always made."""
         c, pool = self.config, self.pool
         if not pool or c.opt_iter == 0:
+            return []
+        out = []
+        for _ in range(c.opt_iter):
+            n = min(len(pool), c.batch_size)
+            idx = self.rng.choice(len(pool), size=n, replace=False)
+            out.append(self.batch_inputs([pool[i] for i in idx]))
+        return out
+
+    def train(self, batches: list) -> float | None:
+        """One Adam step per batch; the mean loss. Touches only the learner."""
+        if not batches:
             return None
         net, opt = self.learner.net, self.learner.opt
         net.train()
         losses = []
-        for _ in range(c.opt_iter):
-            n = min(len(pool), c.batch_size)
-            idx = self.rng.choice(len(pool), size=n, replace=False)
+        for inputs in batches:
             opt.zero_grad(set_to_none=True)  # before the forward pass: last step's grads freed
-            loss = self.batch_loss([pool[i] for i in idx])
+            loss = self.inputs_loss(inputs)
             loss.backward()
             opt.step()
             losses.append(float(loss.detach()))
         return float(np.mean(losses))
+
+    def learn(self) -> float | None:
+        """``opt_iter`` Adam steps on batches drawn uniformly from the pool; the mean loss."""
+        return self.train(self.learning_batches())
+
+    # -- learning beside the next episode (``overlap_learning``) --------------------
+    @property
+    def overlaps_learning(self) -> bool:
+        return bool(getattr(self.config, "overlap_learning", False))
+
+    @property
+    def designer(self):
+        """The network the design phase asks: the learner's own, or with
+        ``overlap_learning`` a copy that lags one learning phase behind it."""
+        net = getattr(self, "_designer", None)
+        if net is None:
+            net = self.learner.net
+            if self.overlaps_learning:
+                net = self._designer = copy.deepcopy(net)
+                net.requires_grad_(False)
+        return net
+
+    def start_learning(self) -> None:
+        """Draw the episode's learning batches here, then train on them in a thread while
+        the driver designs and evaluates the next episode; the designer keeps the weights
+        it had, so nothing the next episode does depends on how far the thread got."""
+        self.finish_learning()
+        batches = self.learning_batches()
+        result: dict = {}
+
+        def work():
+            try:
+                result["loss"] = self.train(batches)
+            except BaseException as exc:  # noqa: BLE001 - re-raised by finish_learning
+                result["error"] = exc
+
+        thread = threading.Thread(target=work, name="moghs-learning", daemon=True)
+        self._learning = (thread, result)
+        thread.start()
+
+    def finish_learning(self) -> float | None:
+        """Wait for the learning thread (if any); give the designer its weights; the loss."""
+        pending = getattr(self, "_learning", None)
+        if pending is None:
+            return None
+        thread, result = pending
+        thread.join()
+        self._learning = None
+        if "error" in result:
+            raise result["error"]
+        self.designer.load_state_dict(self.learner.net.state_dict())
+        return result.get("loss")

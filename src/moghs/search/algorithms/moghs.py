@@ -36,6 +36,12 @@ restart, and the marks of earlier slots prune those. Measured on episode 21 of t
 run (benchmarks/design_workers.py, 2 cores): 8.65 s per slot with n = 0, 15.6 s with
 n = 1 (1.8 times the work), 8.5 s with n = 2; so forked slots pay off from about three
 cores on.
+
+Overlapped learning (``overlap_learning``): the episode's learning runs in a thread beside
+the next episode's design and evaluation (:meth:`LearningAlgorithm.start_learning`, started
+by the driver after the checkpoint), and the design phase asks :attr:`designer`, a copy of
+the network that lags one learning phase behind. On a cluster an episode then takes about
+design + max(evaluation, learning) instead of their sum.
 """
 
 from __future__ import annotations
@@ -94,7 +100,7 @@ class MOGHS(LearningAlgorithm):
 
     # -- design phase --------------------------------------------------------
     def _score_under(self, w):
-        net = self.learner.net
+        net = self.designer
 
         def score(keys):
             net.eval()
@@ -200,8 +206,9 @@ class MOGHS(LearningAlgorithm):
         """The candidate not in ``taken`` that w·V(c, w) ranks first."""
         c = self.config
         encs = encodings(self.space, self.encoder, [cd.key for cd in cands])
-        self.learner.net.eval()
-        values = self.learner.net.predict(encs, w)
+        net = self.designer
+        net.eval()
+        values = net.predict(encs, w)
         scores = values @ w
         left = np.flatnonzero([cd.key not in taken for cd in cands])
         best = int(left[np.argmax(scores[left])])  # first wins ties
@@ -219,7 +226,9 @@ class MOGHS(LearningAlgorithm):
         for proposal, outcome in zip(proposals, outcomes):
             self.dag.evaluated(proposal.request.key, outcome.vector(self.config.invalid_reward))
         record = {"dag": self.dag.take_log()}
-        record["loss"] = self.learn()
+        # with overlap_learning the driver starts this episode's learning after its checkpoint
+        # (start_learning), and the loss here is the previous episode's
+        record["loss"] = self.finish_learning() if self.overlaps_learning else self.learn()
         return record
 
     def replay(self, episode, record) -> None:
@@ -229,12 +238,15 @@ class MOGHS(LearningAlgorithm):
     def pool(self) -> list[str]:
         return self.dag.pool
 
-    def batch_loss(self, keys):
+    def batch_inputs(self, keys):
         c = self.config
         weights = sample_weights(self.rng, self.m, c.num_weights, c.weight_norm)
         targets = self.dag.targets(keys, weights)  # [n, n_w, m]
-        return self.learner.net.loss_grid(encodings(self.space, self.encoder, keys),
-                                          weights.astype(np.float32), targets.astype(np.float32))
+        return (encodings(self.space, self.encoder, keys), weights.astype(np.float32),
+                targets.astype(np.float32))
+
+    def inputs_loss(self, inputs):
+        return self.learner.net.loss_grid(*inputs)
 
     def progress(self) -> dict:
         return {"eps": self._eps[0], "dag_states": len(self.dag.nodes), "pool": len(self.dag.pool)}
