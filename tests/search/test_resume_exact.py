@@ -64,6 +64,17 @@ def test_sigkill_resume_is_exact_for_a_batched_run(tmp_path):
     assert resumed == straight
 
 
+@pytest.mark.parametrize("mode", ["overlap_learning=true", "design_workers=2"])
+def test_sigkill_resume_is_exact_with_overlapped_learning_or_forked_slots(tmp_path, mode):
+    """Killed while a learning thread runs beside the next episode, or while forked slots
+    design: the resumed run equals the straight one row for row."""
+    args = [*_args("moghs", 5, 8), "--batch", "3", "--set", mode]
+    straight, resumed, landed = straight_and_killed(args, tmp_path, [3, 6])
+    assert landed == 2
+    assert len(straight) == 8 * 3
+    assert resumed == straight
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("algo, seed", [(a, s) for a in ("moghs", "ghs", "dweights", "nsga2")
                                         for s in (0, 11)] + [("dweights", 1)])
