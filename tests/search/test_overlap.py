@@ -125,3 +125,12 @@ def test_overlap_learning_is_a_switch_that_does_not_fork_beside_a_thread():
         MOGHSConfig(overlap_learning=1)
     with pytest.raises(ConfigError, match="overlap_learning.*design_workers"):
         MOGHSConfig(batch=4, design_workers=2, overlap_learning=True)
+
+
+def test_the_designer_is_a_copy_of_the_weights_that_shares_the_encoder():
+    algo, evaluator = build(overlapped())
+    evaluator.close()
+    designer = algo.designer
+    assert designer is not algo.learner.net and designer.encoder is algo.learner.net.encoder
+    assert torch.equal(_weights(designer), _weights(algo.learner.net))
+    assert not any(p.requires_grad for p in designer.parameters())

@@ -143,8 +143,9 @@ class LearningAlgorithm(Algorithm):
         net = getattr(self, "_designer", None)
         if net is None:
             net = self.learner.net
-            if self.overlaps_learning:
-                net = self._designer = copy.deepcopy(net)
+            if self.overlaps_learning:  # the weights copied; the encoder and its cache shared
+                shared = getattr(net, "encoder", None)
+                net = self._designer = copy.deepcopy(net, {id(shared): shared})
                 net.requires_grad_(False)
         return net
 
