@@ -35,7 +35,8 @@ search most of a slot's time goes to rollouts that end in self-colliding designs
 restart, and the marks of earlier slots prune those. Measured on episode 21 of the B = 32
 run (benchmarks/design_workers.py, 2 cores): 8.65 s per slot with n = 0, 15.6 s with
 n = 1 (1.8 times the work), 8.5 s with n = 2; so forked slots pay off from about three
-cores on.
+cores on, and only where a slot takes seconds (in a young search a fork costs more than
+its slot: a 64-slot mock episode designed in 1.63 s with n = 0, 4.00 s with n = 2).
 
 Overlapped learning (``overlap_learning``): the episode's learning runs in a thread beside
 the next episode's design and evaluation (:meth:`LearningAlgorithm.start_learning`, started
