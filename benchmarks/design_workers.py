@@ -10,7 +10,13 @@ its own, so none profits from another's caches; two passes per W (the second on 
 the first left, closer to a running search whose caches are warm). Nothing is evaluated
 and nothing is written to the run.
 
-    python benchmarks/design_workers.py RUN [--workers 0,1,2] [--passes 2]
+    python benchmarks/design_workers.py RUN [--workers 0,1,2] [--passes 2] [--slots N]
+                                            [--per-slot]
+
+``--slots N`` designs only the first N slots of the batch (a quicker look);
+``--per-slot`` (W = 0 only) prints, for each slot of the first pass, its seconds, the states
+its rollouts scored and the rollouts that failed and restarted (a self-colliding design, no
+action left), which is what a slot's time goes to late in a long search.
 
 Forked slots are a different search from W = 0 (each slot starts from the episode's state),
 so the designs differ; between two W >= 1 they are the same (tests/search/test_forked.py).
@@ -34,7 +40,34 @@ except ImportError:  # running from a checkout without PYTHONPATH=src
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 
-def one(run: Path, workers: int, passes: int) -> dict:
+def _watch_slots(algo) -> list[dict]:
+    """Per-slot seconds, scored states and restarts of the W = 0 design phase."""
+    slots: list[dict] = []
+    score_under, propose_slot = algo._score_under, algo._propose_slot
+    scored = [0]
+
+    def counting_score(w):
+        score = score_under(w)
+
+        def run(keys):
+            scored[0] += len(keys)
+            return score(keys)
+        return run
+
+    def timed_slot(*args, **kwargs):
+        before, n0, start = dict(algo.counts), scored[0], time.perf_counter()
+        proposal = propose_slot(*args, **kwargs)
+        slots.append(dict(seconds=time.perf_counter() - start, scored=scored[0] - n0,
+                          restarts={k: v - before.get(k, 0) for k, v in algo.counts.items()
+                                    if v != before.get(k, 0)}))
+        return proposal
+
+    algo._score_under, algo._propose_slot = counting_score, timed_slot
+    return slots
+
+
+def one(run: Path, workers: int, passes: int, slots: int | None = None,
+        per_slot: bool = False) -> dict:
     """Restore ``run`` and time ``passes`` design phases with ``workers`` (this process)."""
     from moghs.experiments.store import RunStore
     from moghs.search.algorithms.learning import torch_threads
@@ -57,7 +90,9 @@ def one(run: Path, workers: int, passes: int) -> dict:
         store.close()
     if episode == 0:
         raise SystemExit(f"{run}: no checkpoint to restore (a compacted finished run keeps none)")
-    algo.config = dataclasses.replace(algo.config, design_workers=workers)
+    algo.config = dataclasses.replace(algo.config, design_workers=workers,
+                                      batch=slots or algo.config.batch)
+    watched = _watch_slots(algo) if per_slot and workers == 0 else None
     seconds = []
     try:
         with torch_threads(1):
@@ -68,8 +103,9 @@ def one(run: Path, workers: int, passes: int) -> dict:
                 heap.settle()
     finally:
         heap.release()
-    return dict(workers=workers, episode=episode, batch=settings.batch, restored=restored,
-                seconds=seconds, states=len(algo.dag.nodes))
+    return dict(workers=workers, episode=episode, batch=algo.config.batch, restored=restored,
+                seconds=seconds, states=len(algo.dag.nodes),
+                slots=None if watched is None else watched[:algo.config.batch])
 
 
 def main(argv=None) -> int:
@@ -77,11 +113,17 @@ def main(argv=None) -> int:
     p.add_argument("run", type=Path, help="a batched moghs run with a checkpoint")
     p.add_argument("--workers", default="0,1,2", help="design workers to compare (default 0,1,2)")
     p.add_argument("--passes", type=int, default=2, help="design phases per W (default 2)")
+    p.add_argument("--slots", type=int, default=None,
+                   help="design only the first N slots of the batch (default: all)")
+    p.add_argument("--per-slot", action="store_true",
+                   help="with W = 0: each slot's seconds, scored states and restarts")
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     counts = [int(w) for w in args.workers.split(",") if w]
+    if args.slots is not None and args.slots < 2:
+        p.error("--slots must be at least 2 (a batch)")
     if args.child:
-        print(json.dumps(one(args.run, counts[0], args.passes)))
+        print(json.dumps(one(args.run, counts[0], args.passes, args.slots, args.per_slot)))
         return 0
     print(f"machine: {os.cpu_count()} cores ({platform.processor() or platform.machine()}); "
           f"{args.run}")
@@ -90,9 +132,13 @@ def main(argv=None) -> int:
           + f" {'s/slot':>7} {'vs W=0':>7}")
     base = None
     for w in counts:
+        extra = (["--slots", str(args.slots)] if args.slots else []) + \
+            (["--per-slot"] if args.per_slot else [])
         out = subprocess.run([sys.executable, __file__, str(args.run), "--workers", str(w),
-                              "--passes", str(args.passes), "--child"],
-                             check=True, capture_output=True, text=True)
+                              "--passes", str(args.passes), "--child", *extra],
+                             capture_output=True, text=True)
+        if out.returncode != 0:  # the child's own last line says why
+            raise SystemExit((out.stderr.strip().splitlines() or ["failed"])[-1])
         r = json.loads(out.stdout.strip().splitlines()[-1])
         total = sum(r["seconds"])
         base = total if w == 0 else base
@@ -100,6 +146,10 @@ def main(argv=None) -> int:
         print(f"{w:>3} {r['episode']:>8} {r['batch']:>4} {r['restored']:>10.1f} "
               + " ".join(f"{s:>9.1f}" for s in r["seconds"])
               + f" {total / (args.passes * r['batch']):>7.2f} {ratio}", flush=True)
+        for i, slot in enumerate(r.get("slots") or []):
+            restarts = ", ".join(f"{k} {v}" for k, v in sorted(slot["restarts"].items()))
+            print(f"      slot {i:>3}: {slot['seconds']:>7.2f} s, {slot['scored']:>7} states "
+                  f"scored, restarts: {restarts or 'none'}")
     return 0
 
 
