@@ -24,9 +24,9 @@ from test_batch import B, comparable, evaluated, run_fresh, settings_for  # (thi
 def test_results_come_back_in_item_order_whatever_the_number_of_children():
     items = list(range(7))
     for workers in (1, 2, 3, 7, 12):
-        assert forked_map(lambda x: (x, x * x, os.getpid()), items, workers)[3][:2] == (3, 9)
-        assert [r[:2] for r in forked_map(lambda x: (x, x * x, os.getpid()), items, workers)] \
-            == [(x, x * x) for x in items]
+        results = forked_map(lambda x: (x, x * x, os.getpid()), items, workers)
+        assert results[3][:2] == (3, 9)
+        assert [r[:2] for r in results] == [(x, x * x) for x in items]
 
 
 def test_children_share_the_state_of_the_call_and_change_nothing_here():

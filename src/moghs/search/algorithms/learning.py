@@ -65,7 +65,7 @@ def schedules(config, j: int) -> tuple[float, float]:
 class LearningAlgorithm(Algorithm):
     """An algorithm with a heuristic network (``self.learner``) trained after each episode on
     states sampled from ``self.pool``; checkpoints hold the network, the optimiser and both
-    RNG states. Subclasses supply :meth:`batch_loss`."""
+    RNG states. Subclasses supply :meth:`batch_inputs` and :meth:`inputs_loss`."""
 
     learner: Learner
     pool: list[str]
@@ -94,10 +94,6 @@ class LearningAlgorithm(Algorithm):
         """The training loss on :meth:`batch_inputs`' result; reads nothing else but the
         network, so that it may run beside the next design phase (``overlap_learning``)."""
         raise NotImplementedError
-
-    def batch_loss(self, keys: list[str]) -> torch.Tensor:
-        """The training loss on these pool states (may draw from ``self.rng``)."""
-        return self.inputs_loss(self.batch_inputs(keys))
 
     def learning_batches(self) -> list:
         """The inputs of the ``opt_iter`` Adam steps of one learning phase: batches drawn

@@ -97,7 +97,6 @@ class MOGHS(LearningAlgorithm):
         self.dag = DesignDAG(self.m, space.initial)
         self.counts: dict = {}
         self._eps = (1.0, 1.0)
-        self._w = None
 
     # -- design phase --------------------------------------------------------
     def _score_under(self, w):
@@ -143,7 +142,6 @@ class MOGHS(LearningAlgorithm):
         """B = 1's design phase under a fresh weight; the best candidate not in ``taken``."""
         c = self.config
         w = sample_weights(self.rng, self.m, norm=c.weight_norm).astype(np.float32)
-        self._w = w
         k = 1 if self.rng.random() < eps_sample else c.num_samples
         values: dict[str, float] = {}  # this slot's scores, for its further rounds
         cands = self._more_rounds(episode, self.rng, w, k, eps, [], taken, memo, values)
@@ -193,13 +191,10 @@ class MOGHS(LearningAlgorithm):
         memo = EpisodeMemo()
         for sd in slots:
             taken = {p.request.key for p in out}
-            cands = sd.candidates
-            if not any(cd.key not in taken for cd in cands):
-                rng = np.random.default_rng()
-                rng.bit_generator.state = sd.rng_state
-                cands = self._more_rounds(episode, rng, sd.weight, sd.num_samples, eps, cands,
-                                          taken, memo, sd.values, rounds=1)
-            self._w = sd.weight
+            rng = np.random.default_rng()  # the slot's stream, for a round on the merged state
+            rng.bit_generator.state = sd.rng_state
+            cands = self._more_rounds(episode, rng, sd.weight, sd.num_samples, eps,
+                                      sd.candidates, taken, memo, sd.values, rounds=1)
             out.append(self._choose(cands, taken, sd.weight, sd.num_samples, eps, eps_sample))
         return out
 
