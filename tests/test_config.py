@@ -1,4 +1,4 @@
-"""The shared checks of moghs.config: thread/worker counts and random seeds.
+"""The shared checks of moghs.config: thread/worker counts, random seeds and number lists.
 
 ``--threads 100000`` exhausted the process table and ``--seed -1`` ended in a numpy
 traceback; both are user input and get one-line errors (or, above the cores, a warning).
@@ -6,6 +6,7 @@ traceback; both are user input and get one-line errors (or, above the cores, a w
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import warnings
 
@@ -13,7 +14,7 @@ import numpy as np
 import pytest
 
 from moghs.config import (SEED_MAX, ConfigError, ParallelismWarning, check_parallelism,
-                          check_seed)
+                          check_seed, with_overrides)
 from moghs.errors import MoghsError
 
 
@@ -65,3 +66,22 @@ def test_the_seed_bound_is_what_numpy_and_torch_take():
     np.random.default_rng(SEED_MAX)
     torch = pytest.importorskip("torch")
     torch.manual_seed(SEED_MAX)
+
+
+# ------------------------------------------------------------------ number lists
+
+@dataclasses.dataclass(frozen=True)
+class _Listed:
+    scales: tuple[float, ...] | None = None
+
+
+@pytest.mark.parametrize("text, expected", [("1,10", (1.0, 10.0)), (" 0.5 , 2 ", (0.5, 2.0)),
+                                            ("3", (3.0,)), ("none", None), ((1, 2), (1.0, 2.0))])
+def test_number_lists_are_read_from_commas_or_sequences(text, expected):
+    assert with_overrides(_Listed(), {"scales": text}).scales == expected
+
+
+@pytest.mark.parametrize("bad", ["1,x", "1,,2", "", [True, 1.0]])
+def test_a_bad_number_list_names_its_field(bad):
+    with pytest.raises(ConfigError, match="'scales'"):
+        with_overrides(_Listed(), {"scales": bad})

@@ -35,6 +35,15 @@ def _coerce(name: str, text_or_value: Any, annotation) -> Any:
             except ConfigError:
                 continue
         raise ConfigError(f"field '{name}': cannot use {text_or_value!r}")
+    if origin is tuple and args == (float, Ellipsis):  # e.g. weight=0.5,0.5
+        parts = text_or_value.split(",") if isinstance(text_or_value, str) else text_or_value
+        try:
+            if isinstance(parts, (str, bytes)) or any(isinstance(x, bool) for x in parts):
+                raise TypeError
+            return tuple(float(x) for x in parts)
+        except (TypeError, ValueError):
+            raise ConfigError(f"field '{name}' expects numbers separated by commas, "
+                              f"got {text_or_value!r}") from None
     if hint is None:
         return text_or_value
     value = text_or_value

@@ -442,6 +442,67 @@ def test_weighted_ghs_learns_the_weighted_sum():
             assert algo.v_hat[key] >= r
 
 
+# ------------------------------------------------------------------ objective scales
+
+def test_objective_scales_are_checked_before_a_run_exists():
+    with pytest.raises(ConfigError, match="3 entries but there are 2 objectives"):
+        SearchSettings("moghs", ["a", "b"], evaluator="mock",
+                       algo_overrides={"objective_scales": "1,2,3"}).validate()
+    with pytest.raises(ConfigError, match="objective_scales"):
+        SearchSettings("dweights", ["a", "b"], evaluator="mock",
+                       algo_overrides={"objective_scales": "1,0"}).validate()
+    with pytest.raises(ConfigError, match="unknown field 'objective_scales'"):  # nothing to scale
+        SearchSettings("random", ["a", "b"], evaluator="mock",
+                       algo_overrides={"objective_scales": "1,2"}).validate()
+
+
+def test_weighted_ghs_sums_the_scaled_objectives():
+    s = SearchSettings("ghs", ["a", "b"], episodes=2, evaluator="mock",
+                       algo_overrides=dict(NET, weight="0.25,0.75", objective_scales="2,0.5"))
+    _, recorder, _ = run_fresh(s)
+    for e in recorder.evaluations():
+        a, b = e.outcome.rewards
+        assert recorder.records[e.episode]["reward"] == pytest.approx(0.25 * a / 2 + 0.75 * b / 0.5)
+
+
+def test_dweights_sub_runs_take_the_scales():
+    algo, _ = build(settings_for("dweights", objective_scales="1,10"))
+    assert algo._sub_run(3).config.objective_scales == (1.0, 10.0)
+
+
+def test_moghs_targets_maximise_the_scaled_sum():
+    """With objective b counted in units of 1000, each of these preferences targets the
+    front's best-a design, where raw rewards have the b-heavy one target another."""
+    scales = np.array([1.0, 1000.0])
+    algo, recorder, _ = run_fresh(settings_for("moghs", episodes=6, objective_scales="1,1000"))
+    scaled: dict = {}  # the DAG holds each design's best scaled vector
+    for e in recorder.evaluations():
+        v = np.asarray(e.outcome.vector(-2.0)) / scales
+        scaled[e.key] = np.maximum(scaled.get(e.key, v), v)
+    for key, v in scaled.items():
+        np.testing.assert_allclose(algo.dag.nodes[key].r_eval, v)
+    root = algo.dag.root
+    raw_front = algo.dag.front(root) * scales
+    assert len(raw_front) >= 2  # the mock's objectives conflict
+    weights = np.array([[0.9, 0.1], [0.5, 0.5], [0.1, 0.9]])
+    got = algo.dag.targets([root], weights)[0] * scales
+    for w, target in zip(weights, got):
+        np.testing.assert_allclose(target, raw_front[np.argmax(raw_front @ (w / scales))])
+        np.testing.assert_allclose(target, raw_front[np.argmax(raw_front[:, 0])])
+    assert not np.allclose(raw_front[np.argmax(raw_front @ weights[2])], got[2])  # raw: another
+
+
+def test_moghs_records_predictions_in_the_rewards_units():
+    from moghs.search.algorithms.learning import encodings
+    algo, _ = build(settings_for("moghs", objective_scales="1,1000"))
+    (proposal,) = algo.propose_batch(0)
+    w = np.asarray(proposal.info["weight"], dtype=np.float32)
+    net = algo.learner.net
+    net.eval()
+    v = net.predict(encodings(algo.space, algo.encoder, [proposal.request.key]), w)[0]
+    np.testing.assert_allclose(proposal.info["predicted"], v * [1.0, 1000.0], rtol=1e-6)
+
+
 def test_dweights_runs_on_a_simplex_lattice_for_three_objectives():
     space = DesignSpace(load_grammar("terrestrial"))
     algo = DiscreteWeights(DWeightsConfig(torch_threads=1, episodes=42), ("a", "b", "c"), space)

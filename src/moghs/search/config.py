@@ -70,6 +70,9 @@ class GHSConfig(RandomConfig):
     max_trials: int = 1000  # invalid rollouts per candidate before the search gives up
     weight: tuple[float, ...] | None = None  # fixed weighted sum of the objectives (None: one objective)
     torch_threads: int = 0  # 0: all cores
+    # the search's unit of each objective: weighted sums, the fronts' argmax and the network's
+    # targets use r_i / s_i (spec §8 row 11). None: raw rewards, as the paper (module note)
+    objective_scales: tuple[float, ...] | None = None
 
     def __post_init__(self):
         super().__post_init__()
@@ -93,6 +96,11 @@ class GHSConfig(RandomConfig):
         if self.weight is not None:
             _need(len(self.weight) >= 1 and all(_finite(w) for w in self.weight), "weight",
                   "finite numbers separated by commas", self.weight)
+        if self.objective_scales is not None:
+            _need(len(self.objective_scales) >= 1
+                  and all(_finite(v) and v > 0 for v in self.objective_scales),
+                  "objective_scales", "numbers above 0 separated by commas, one per objective",
+                  self.objective_scales)
         # more threads than cores is clamped when the run starts (learning.torch_threads), not
         # refused: a run made on a bigger machine must still resume on a smaller one
         _need(self.torch_threads >= 0, "torch_threads", "0 (all cores) or more", self.torch_threads)

@@ -62,12 +62,6 @@ class SearchSettings:
     def algorithm_config(self):
         cls = algorithm_class(self.algo)
         overrides = dict(self.algo_overrides)
-        if "weight" in overrides and isinstance(overrides["weight"], str):
-            try:
-                overrides["weight"] = tuple(float(x) for x in overrides["weight"].split(","))
-            except ValueError:
-                raise ConfigError(f"weight must be numbers separated by commas, got "
-                                  f"{overrides['weight']!r}") from None
         for name in ("episodes", "seed", "batch"):
             if name in overrides:
                 raise ConfigError(f"set {name} with --{name}, not --set {name}=...")

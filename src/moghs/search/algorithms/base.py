@@ -65,6 +65,10 @@ class Algorithm:
             span = (f"{cls.min_objectives}" if cls.min_objectives == cls.max_objectives
                     else f"{cls.min_objectives} to {cls.max_objectives}")
             raise ConfigError(f"{cls.name} is defined for {span} objectives, got {m}")
+        scales = getattr(config, "objective_scales", None)
+        if scales is not None and len(scales) != m:
+            raise ConfigError(f"objective_scales has {len(scales)} entries but there are {m} "
+                              f"objectives ({', '.join(objectives)})")
         batch = getattr(config, "batch", 1)
         if batch > 1 and cls.propose_batch is Algorithm.propose_batch:
             raise ConfigError(f"{cls.name} proposes one design per episode and takes no batch; "
@@ -127,6 +131,12 @@ class Algorithm:
         return {}
 
     # -- helpers -------------------------------------------------------------
+    def search_units(self, vector: np.ndarray) -> np.ndarray:
+        """An outcome's vector in the units the search compares objectives in (the config's
+        ``objective_scales``; without them the raw rewards, the very array given)."""
+        scales = getattr(self.config, "objective_scales", None)
+        return vector if scales is None else vector / np.asarray(scales, dtype=float)
+
     def draw_seeds(self) -> tuple[int, ...]:
         return tuple(int(s) for s in self.rng.integers(0, 2 ** 31 - 1, size=self.m))
 

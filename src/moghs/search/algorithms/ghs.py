@@ -5,7 +5,8 @@ evaluation per episode, targets V̂(s) = max reward of the evaluations whose
 sampled path passed through s, and 25 Adam steps on uniformly sampled pool
 states. Two recorded deviations: the K rollouts run in lockstep (same
 choices, batched scoring), and the unbounded "retry until valid" loop is
-capped at ``max_trials`` (spec §8 row 6).
+capped at ``max_trials`` (spec §8 row 6). With ``objective_scales`` a weighted GHS (and so
+each discrete-weights sub-run) sums w_i · r_i / s_i (see moghs.py for why).
 
 Batches (``--batch B``). Random search draws B designs independently, each as
 with B = 1; a design already in the batch is redrawn (up to ``max_tries`` draws
@@ -124,7 +125,7 @@ class GHS(LearningAlgorithm):
         return out
 
     def scalar_reward(self, outcome: EvalOutcome) -> float:
-        return float(self.weight @ outcome.vector(self.config.invalid_reward))
+        return float(self.weight @ self.search_units(outcome.vector(self.config.invalid_reward)))
 
     def observe_batch(self, episode, proposals, outcomes) -> dict:
         slots = [{"path": p.path, "rules": list(p.request.rules), "reward": self.scalar_reward(o)}

@@ -19,6 +19,17 @@ design phases (cheap next to B evaluations). From the same state, slot 0 draws
 exactly what B = 1 would, and a batch's episode record has B = 1's form (the
 DAG log covers the batch).
 
+Objective scales (``objective_scales = s``, default none): the paper scalarises raw rewards,
+so an objective with a wide range takes most preferences. On flat-design (fast planner,
+seed 0 of ``results/flat-design-fast1000``) the single-link robot scores (flat 4.0, design 10)
+and the best walker MOGHS found (4.35, 0.37): the single link maximises w·r for 96.5 % of
+uniform preferences, and MOGHS evaluated it 854 times in 1000 episodes (81 distinct designs;
+``benchmarks/search_coverage.py``). With ``s`` the search compares r_i / s_i everywhere: the
+DAG's fronts, their argmax targets, and the rollouts' w·V, the network predicting scaled
+vectors; records, the archive and every metric stay in raw rewards (predictions are recorded
+rescaled). An argmax is unchanged by an offset, so only the scales matter; s = (1, 10), the
+spans of flat and design on that front, leaves the single link 73.5 % of the preferences.
+
 Forked slots (``design_workers = n``, n ≥ 1, for B > 1): the slots of a batch no longer
 run one after another. Each starts from the state of the episode's start, with a random
 stream of its own (seeded from the run's stream), in one of n forked copies of the driver
@@ -210,17 +221,23 @@ class MOGHS(LearningAlgorithm):
         best = int(left[np.argmax(scores[left])])  # first wins ties
         chosen = cands[best]
         info = {"weight": w.tolist(), "eps": eps, "eps_sample": eps_sample, "num_samples": k,
-                "predicted": values[best].tolist(),
+                "predicted": self._raw_units(values[best]).tolist(),
                 "repeated": self.dag.front(chosen.key) is not None}
         if c.batch > 1:
             info["rollouts"] = len(cands)
         return Proposal(EvalRequest(chosen.key, tuple(chosen.rules), self.draw_seeds()), info,
                         chosen.path)
 
+    def _raw_units(self, v: np.ndarray) -> np.ndarray:
+        """A prediction (in the search's units) in the rewards' units, as records keep them."""
+        scales = self.config.objective_scales
+        return v if scales is None else v * np.asarray(scales, dtype=v.dtype)
+
     # -- after evaluation ----------------------------------------------------
     def observe_batch(self, episode, proposals, outcomes) -> dict:
         for proposal, outcome in zip(proposals, outcomes):
-            self.dag.evaluated(proposal.request.key, outcome.vector(self.config.invalid_reward))
+            self.dag.evaluated(proposal.request.key,
+                               self.search_units(outcome.vector(self.config.invalid_reward)))
         record = {"dag": self.dag.take_log()}
         # with overlap_learning the driver starts this episode's learning after its checkpoint
         # (start_learning), and the loss here is the previous episode's
