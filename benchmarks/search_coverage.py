@@ -40,7 +40,7 @@ try:
 except ImportError:  # running from a checkout without PYTHONPATH=src
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-from moghs.experiments.runs import invalid_reward  # noqa: E402
+from moghs.experiments.runs import read_run  # noqa: E402
 from moghs.experiments.store import RunStore  # noqa: E402
 from moghs.search.run import slot_info  # noqa: E402
 
@@ -62,20 +62,15 @@ def winning_share(front: np.ndarray, target: np.ndarray, weights: np.ndarray,
 
 
 def coverage(run: Path, weights: np.ndarray, scales: np.ndarray | None) -> dict:
+    summary = read_run(run)
+    if not summary.keys:
+        raise SystemExit(f"{run}: no evaluations recorded yet")
     store = RunStore.open(run, readonly=True)
     try:
-        settings = store.settings
-        tasks = list(settings["tasks"])
-        invalid = invalid_reward(settings)
-        evs = store.evaluations()
         infos = {e: info for e, info, _ in store.episode_infos()}
-        front = np.array([v for _, _, v in store.pareto_members()], dtype=float)
     finally:
         store.close()
-    if not evs:
-        raise SystemExit(f"{run}: no evaluations recorded yet")
-    keys = [e.key for e in evs]
-    vectors = {e.key: np.asarray(e.outcome.vector(invalid), dtype=float) for e in evs}
+    keys, vectors, batch = summary.keys, summary.vectors, summary.batch
     seen: set[str] = set()
     fresh = []
     for k in keys:
@@ -83,18 +78,18 @@ def coverage(run: Path, weights: np.ndarray, scales: np.ndarray | None) -> dict:
         seen.add(k)
     tenth = max(1, len(keys) // 10)
     top, top_n = collections.Counter(keys).most_common(1)[0]
-    episodes = sorted({e.episode for e in evs})
-    settled = [e for e in evs if e.episode >= SETTLED * (max(episodes) + 1)]
-    weighted = [e for e in settled if "weight" in slot_info(infos.get(e.episode, {}), e.slot)]
-    all_v = np.array([e.outcome.vector(invalid) for e in evs], dtype=float)
-    s = np.ones(len(tasks)) if scales is None else scales
-    return dict(run=run.name, tasks=tasks, evaluations=len(keys), distinct=len(seen),
+    top_vector = vectors[keys.index(top)]
+    # evaluation i is slot i % B of episode i // B (episode, then slot: RunStore.evaluations)
+    settled = [i for i in range(len(keys)) if i // batch >= SETTLED * summary.episodes_done]
+    weighted = [i for i in settled if "weight" in slot_info(infos.get(i // batch, {}), i % batch)]
+    s = np.ones(vectors.shape[1]) if scales is None else scales
+    return dict(run=run.name, evaluations=len(keys), distinct=len(seen),
                 new_per_tenth=[int(sum(fresh[i:i + tenth])) for i in range(0, len(keys), tenth)],
-                top_share=top_n / len(keys), top_vector=vectors[top].tolist(),
-                top_settled=(sum(e.key == top for e in weighted) / len(weighted)
+                top_share=top_n / len(keys), top_vector=top_vector.tolist(),
+                top_settled=(sum(keys[i] == top for i in weighted) / len(weighted)
                              if weighted else None),
-                w_share=winning_share(front, vectors[top], weights, s),
-                best=all_v.max(axis=0).tolist())
+                w_share=winning_share(summary.front, top_vector, weights, s),
+                best=vectors.max(axis=0).tolist())
 
 
 def main(argv=None) -> int:
