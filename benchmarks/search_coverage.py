@@ -18,7 +18,8 @@ For each run of an experiment written by ``moghs compare`` it prints:
   samples from with ``weight_norm=l1``), under which that design maximises w . (r / s) over
   the run's Pareto front, s the ``--scales`` (default: none, the raw rewards the search
   compared); with ``--scales`` the same share as it would be under those ``objective_scales``;
-- the best reward per objective.
+- the best reward per objective, and the hypervolume (origin reference, as the tables) after
+  each fifth of the evaluations, comparable across experiments at equal evaluations.
 
     python benchmarks/search_coverage.py EXP [--scales 1,10] [--samples 100000] [--out FILE]
 
@@ -40,7 +41,7 @@ try:
 except ImportError:  # running from a checkout without PYTHONPATH=src
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-from moghs.experiments.runs import read_run  # noqa: E402
+from moghs.experiments.runs import hypervolume_after_each, read_run  # noqa: E402
 from moghs.experiments.store import RunStore  # noqa: E402
 from moghs.search.run import slot_info  # noqa: E402
 
@@ -83,13 +84,16 @@ def coverage(run: Path, weights: np.ndarray, scales: np.ndarray | None) -> dict:
     settled = [i for i in range(len(keys)) if i // batch >= SETTLED * summary.episodes_done]
     weighted = [i for i in settled if "weight" in slot_info(infos.get(i // batch, {}), i % batch)]
     s = np.ones(vectors.shape[1]) if scales is None else scales
+    hv = hypervolume_after_each(summary)
+    fifths = sorted({max(1, round(len(hv) * f / 5)) for f in range(1, 6)})
     return dict(run=run.name, evaluations=len(keys), distinct=len(seen),
                 new_per_tenth=[int(sum(fresh[i:i + tenth])) for i in range(0, len(keys), tenth)],
                 top_share=top_n / len(keys), top_vector=top_vector.tolist(),
                 top_settled=(sum(keys[i] == top for i in weighted) / len(weighted)
                              if weighted else None),
                 w_share=winning_share(summary.front, top_vector, weights, s),
-                best=vectors.max(axis=0).tolist())
+                best=vectors.max(axis=0).tolist(),
+                hv=[(n, hv[n - 1]) for n in fifths])
 
 
 def main(argv=None) -> int:
@@ -123,15 +127,16 @@ def main(argv=None) -> int:
              f"evaluated design maximises w . (r / s) over the run's front ({unit}). "
              f"Settled: episodes after the first {SETTLED:.0%}.", "",
              "| run | evals | distinct | new per tenth | most evaluated: share | its rewards "
-             "| chosen when settled | w-share | best per objective |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| chosen when settled | w-share | best per objective | HV after (evaluations) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         settled = "" if r["top_settled"] is None else f"{r['top_settled']:.2f}"
         lines.append(
             f"| {r['run']} | {r['evaluations']} | {r['distinct']} | "
             f"{' '.join(map(str, r['new_per_tenth']))} | {r['top_share']:.3f} | "
             f"{', '.join(f'{v:.3f}' for v in r['top_vector'])} | {settled} | "
-            f"{r['w_share']:.3f} | {', '.join(f'{v:.3f}' for v in r['best'])} |")
+            f"{r['w_share']:.3f} | {', '.join(f'{v:.3f}' for v in r['best'])} | "
+            f"{' '.join(f'{h:.2f} ({n})' for n, h in r['hv'])} |")
     text = "\n".join(lines) + "\n"
     print(text, end="")
     if args.out:
