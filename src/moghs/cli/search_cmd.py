@@ -31,7 +31,9 @@ def register(sub) -> None:
     p.add_argument("--workers", type=int, default=0,
                    help="cores for evaluations (default: all); planner tasks run in parallel")
     p.add_argument("--out", metavar="DIR", help="run directory (default runs/ALGO-TASKS-sSEED-TIME)")
-    add_setting_options(p, "algorithm setting, e.g. --set num_samples=8 or --set weight=0.5,0.5")
+    add_setting_options(p, "algorithm setting, e.g. --set num_samples=8, --set weight=0.5,0.5 "
+                           "or --set objective_scales=1,10 (compare each objective in units "
+                           "of its scale)")
     p.add_argument("--checkpoint-every", type=int, default=1, metavar="N",
                    help="checkpoint every N episodes (default 1: exact resume)")
     add_batch_option(p)
