@@ -71,7 +71,8 @@ class GHSConfig(RandomConfig):
     weight: tuple[float, ...] | None = None  # fixed weighted sum of the objectives (None: one objective)
     torch_threads: int = 0  # 0: all cores
     # the search's unit of each objective: weighted sums, the fronts' argmax and the network's
-    # targets use r_i / s_i (spec §8 row 11). None: raw rewards, as the paper (module note)
+    # targets use r_i / s_i (spec §8 row 11; why: algorithms/moghs.py). None: raw rewards, as
+    # the paper
     objective_scales: tuple[float, ...] | None = None
 
     def __post_init__(self):
