@@ -28,6 +28,7 @@ import contextlib
 import csv
 import json
 import math
+import os
 import sqlite3
 import time
 import zlib
@@ -93,6 +94,35 @@ class RunWriteError(RunError):
 
 
 LOCK_NAME = "run.lock"
+
+# The run locks this process holds. A forked child (a design worker, a pool worker) would
+# otherwise share each lock's open file description and so keep the run locked after the
+# driver is killed, and `moghs resume` would refuse it while an orphaned child lives.
+_HELD_LOCKS: set = set()
+
+
+def _drop_inherited_locks() -> None:
+    """After a fork, in the child: point each inherited lock descriptor at /dev/null.
+
+    ``dup2`` drops the child's reference to the lock (a ``flock`` lives until the last
+    descriptor of its open file description closes) while the descriptor number stays
+    valid, so the child's copy of the file object can never close an unrelated file.
+    """
+    if not _HELD_LOCKS:
+        return
+    null = os.open(os.devnull, os.O_RDONLY)
+    try:
+        for f in list(_HELD_LOCKS):
+            try:
+                os.dup2(null, f.fileno())
+            except (OSError, ValueError):
+                pass
+    finally:
+        os.close(null)
+    _HELD_LOCKS.clear()
+
+
+os.register_at_fork(after_in_child=_drop_inherited_locks)
 
 
 class RunStore:
@@ -201,10 +231,10 @@ class RunStore:
         Two processes appending episodes to one run would corrupt it; with the
         lock, several ``moghs compare --resume`` processes can share one
         experiment, each taking the runs nobody else holds. The lock goes with
-        the process, so a killed run is free to resume at once.
+        the process, not with its forked children, so a killed run is free to resume
+        at once.
         """
         import fcntl
-        import os
         if self._lock is not None:
             return
         f = open(self.path / LOCK_NAME, "a+")
@@ -220,10 +250,12 @@ class RunStore:
         f.write(str(os.getpid()))
         f.flush()
         self._lock = f
+        _HELD_LOCKS.add(f)
 
     def close(self) -> None:
         self.conn.close()
         if self._lock is not None:
+            _HELD_LOCKS.discard(self._lock)
             self._lock.close()
             self._lock = None
 
