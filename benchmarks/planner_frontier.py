@@ -102,7 +102,7 @@ GRID: list[tuple[str, dict]] = [
     ("ps-s32-pt4-r1", dict(sampler="ps", first_samples=32, samples=32, plan_timestep=4)),
     ("mppi-s64-pt4-r2", dict(first_samples=32, samples=64, plan_timestep=4, replan=2)),
     ("mppi-s8-pt4-h0.75-r1", dict(first_samples=16, samples=8, plan_timestep=4,
-                                  horizon_scale=0.75)),  # quick
+                                  horizon_scale=0.75)),  # quick until session 15
     ("mppi-s10-pt4-h0.75-r1", dict(first_samples=16, samples=10, plan_timestep=4,
                                    horizon_scale=0.75)),
     # the sampling noise of the warm-started plan (the original's warm_start_std is 0.25)
@@ -140,6 +140,12 @@ GRID: list[tuple[str, dict]] = [
                                  warm_start_std=0.5)),
     ("mppi-s16-pt2-ws0.5-sp2-r1", dict(first_samples=32, samples=16, plan_timestep=2,
                                        warm_start_std=0.5, warm_start_spread=2.0)),
+    # quick with fast's noise, and on fast's planning model: quick makes the README Flat
+    # design walk but not the walkers a search finds (benchmarks/searched_walkers.py)
+    ("mppi-s8-pt4-h0.75-ws0.5-r1", dict(first_samples=16, samples=8, plan_timestep=4,
+                                        horizon_scale=0.75, warm_start_std=0.5)),  # quick
+    ("mppi-s8-pt2-h0.75-ws0.5-r1", dict(first_samples=16, samples=8, plan_timestep=2,
+                                        horizon_scale=0.75, warm_start_std=0.5)),
 ]
 
 FIELDS = ["config", "design", "task", "seed", "reward", "valid", "reason", "physics_steps",

@@ -72,7 +72,8 @@ def test_the_presets_are_the_original_planners():
     assert PRESETS["fast"] == dataclasses.replace(paper, first_samples=32, samples=16,
                                                   plan_timestep=2, warm_start_std=0.5)
     assert PRESETS["quick"] == dataclasses.replace(paper, first_samples=16, samples=8,
-                                                   plan_timestep=4, horizon_scale=0.75)
+                                                   plan_timestep=4, horizon_scale=0.75,
+                                                   warm_start_std=0.5)
     assert set(PRESETS) == {"paper", "fast", "quick", "tiny"}
 
 

@@ -267,12 +267,15 @@ PRESETS: dict[str, PlannerConfig] = {
     "fast": PlannerConfig(first_samples=32, samples=16, plan_timestep=2, warm_start_std=0.5),
     # quick: for demos and CI, on which the README Flat design walks: 8 samples per update on
     # a model with 4x the world's step, over 3/4 of each task's horizon (51,968 steps at
-    # horizon 16, 1/43 of paper's). Against the previous quick (4 samples at 2x the step over
-    # the whole horizon, 69,632 steps) it costs a quarter less physics for the same reward:
-    # README Flat design on flat, seeds 0-9, 4.533 against 4.501 (every seed but one walks
-    # 1.5 m or more); whole frontier workload 3.460 against 3.520. With 10 samples
-    # (64,256 steps) it scores 4.646 and 3.550, but does not fit one second on 2 cores.
-    "quick": PlannerConfig(first_samples=16, samples=8, plan_timestep=4, horizon_scale=0.75),
+    # horizon 16, 1/43 of paper's), with fast's sampling noise (warm_start_std 0.5). Against
+    # the previous quick (4 samples at 2x the step over the whole horizon, 69,632 steps) it
+    # costs a quarter less physics. The noise is fast's since session 15: at the original's
+    # 0.25 the README Flat design walked (flat, seeds 0-9: 4.533, 8 of 10 seeds 1.5 m or
+    # more; with 0.5 4.544, 9 of 10) but the walkers a search finds did not
+    # (benchmarks/searched_walkers.py: results/searched-walkers/), and the frontier workload
+    # scored 3.460 (0.5: 3.661, flat 4.274 -> 4.507, spin 0.652 -> 1.322).
+    "quick": PlannerConfig(first_samples=16, samples=8, plan_timestep=4, horizon_scale=0.75,
+                           warm_start_std=0.5),
     # tiny: a smoke test of the whole pipeline (16 control steps, horizon 4, 17,664 steps);
     # robots barely move. What `quick` was up to world version 1.
     "tiny": PlannerConfig(first_samples=16, samples=16, horizon=4, episode_len=16),
