@@ -128,3 +128,54 @@ def test_design_workers_needs_a_batch_and_a_count():
     for bad in (-1, 1.5, True):
         with pytest.raises(ConfigError, match="design_workers"):
             MOGHSConfig(batch=4, design_workers=bad)
+
+
+def _alive(pid: int) -> bool:
+    """Running, not a zombie waiting for whoever adopted it to reap it."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            return not any(line.startswith("State:") and "Z" in line.split()[1] for line in f)
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads /proc")
+def test_the_children_of_a_killed_driver_end(tmp_path):
+    """A SIGKILLed driver must not leave its design workers behind: an orphan that blocks
+    for ever writing a large result (into a pipe it kept open itself) would hold its copy of
+    the driver's memory and, before the store dropped inherited locks, the run's lock."""
+    import signal
+    import subprocess
+    import sys
+    import textwrap
+    import time
+
+    code = textwrap.dedent(f"""
+        import os, time
+        from moghs.search.forked import forked_map
+        def work(i):
+            open(os.path.join({str(tmp_path)!r}, f"{{os.getpid()}}.pid"), "w").close()
+            time.sleep(1.0)
+            return b"x" * (1 << 20)  # larger than a pipe's buffer
+        forked_map(work, [0, 1, 2, 3], 2)
+    """)
+    driver = subprocess.Popen([sys.executable, "-c", code])
+    try:
+        deadline = time.monotonic() + 60
+        while len(list(tmp_path.glob("*.pid"))) < 2:
+            assert driver.poll() is None and time.monotonic() < deadline, "no children started"
+            time.sleep(0.05)
+        children = [int(p.stem) for p in tmp_path.glob("*.pid")]
+        driver.send_signal(signal.SIGKILL)
+        driver.wait(timeout=30)
+        deadline = time.monotonic() + 20
+        while any(_alive(c) for c in children) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        left = [c for c in children if _alive(c)]
+        assert not left, f"children {left} outlived their driver"
+    finally:
+        for c in [int(p.stem) for p in tmp_path.glob("*.pid")]:
+            if _alive(c):
+                os.kill(c, signal.SIGKILL)
+        if driver.poll() is None:
+            driver.kill()

@@ -31,6 +31,7 @@ import math
 import os
 import sqlite3
 import time
+import weakref
 import zlib
 from pathlib import Path
 from typing import Iterable
@@ -97,8 +98,9 @@ LOCK_NAME = "run.lock"
 
 # The run locks this process holds. A forked child (a design worker, a pool worker) would
 # otherwise share each lock's open file description and so keep the run locked after the
-# driver is killed, and `moghs resume` would refuse it while an orphaned child lives.
-_HELD_LOCKS: set = set()
+# driver is killed, and `moghs resume` would refuse it while an orphaned child lives. Weak,
+# so that a store dropped without close() still lets go of its lock when it is collected.
+_HELD_LOCKS: "weakref.WeakSet" = weakref.WeakSet()
 
 
 def _drop_inherited_locks() -> None:

@@ -11,6 +11,12 @@ no Ray calls, no threads it did not start. It computes, sends its results back t
 pipe (our own objects between our own processes, never a file a user received) and leaves
 with ``os._exit``. Torch is limited to one thread in a child: its OpenMP pool does not
 survive a fork, and the parent's other cores belong to the other children.
+
+A child must also end with its parent. A fork copies every descriptor, including the
+receiving ends of its own pipe and of its running siblings' pipes; a child of a killed
+driver would then block for ever writing a large result into a pipe that it itself keeps
+open, holding its copy of the driver's memory. So a child first closes the receiving ends
+it inherited, and on Linux asks to be killed when its parent dies (``PR_SET_PDEATHSIG``).
 """
 
 from __future__ import annotations
@@ -18,6 +24,8 @@ from __future__ import annotations
 import multiprocessing
 from multiprocessing import connection as mp_connection
 import os
+import signal
+import sys
 import traceback
 from typing import Callable, Sequence, TypeVar
 
@@ -31,8 +39,29 @@ class ForkError(MoghsError, RuntimeError):
     """A forked child failed or died before it sent its results."""
 
 
-def _child(fn, item, conn) -> None:
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with(parent: int) -> None:
+    """Ask Linux to SIGKILL this process when its parent dies (elsewhere: the closed pipes
+    make a write fail instead, once the orphan has computed its result)."""
+    if not sys.platform.startswith("linux"):
+        return
     try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # the parent died before the request took effect
+        os._exit(1)
+
+
+def _child(fn, item, conn, inherited, parent) -> None:
+    try:
+        for other in inherited:  # the receiving ends: ours and the running siblings'
+            other.close()
+        _die_with(parent)
         import torch
         torch.set_num_threads(1)
         conn.send(("ok", fn(item)))
@@ -65,7 +94,8 @@ def forked_map(fn: Callable[[T], R], items: Sequence[T], workers: int) -> list[R
     while running or (nxt < len(items) and failure is None):
         while failure is None and nxt < len(items) and len(running) < workers:
             recv, send = ctx.Pipe(duplex=False)
-            p = ctx.Process(target=_child, args=(fn, items[nxt], send), daemon=True)
+            p = ctx.Process(target=_child, daemon=True,
+                            args=(fn, items[nxt], send, [recv, *running], os.getpid()))
             p.start()
             send.close()
             running[recv] = (p, nxt)
