@@ -55,20 +55,26 @@ def test_flat_design_runs_forward(flat_design, flat_result):
     assert flat_result.inputs.shape == (128, robot.dof)
     assert flat_result.reward > 4.5
 
+    assert replay_advance(robot, pre, flat_result, PAPER) >= 1.5
+
+
+def replay_advance(robot, pre, result, planner) -> float:
+    """How far (m, +x) the root goes when the planned inputs are replayed on ``flat``; the
+    replay must repeat the reward exactly."""
     task = get_task("flat")
     world = task.build_world(robot, pre)
-    main = MainSimulation(world, task.reward_fn(world), PAPER.interval)
+    main = MainSimulation(world, task.reward_fn(world), planner.interval)
     start_x = float(world.root_qpos(main.state)[0])
     rewards = []
-    for u in flat_result.inputs:
+    for u in result.inputs:
         r, reason = main.step(u)
         assert reason is None
         rewards.append(r)
     end_x = float(world.root_qpos(main.state)[0])
     print(f"root x: {start_x:.3f} -> {end_x:.3f} (advance {end_x - start_x:.3f} m)")
     assert start_x == pytest.approx(pre.spawn[0])
-    assert float(np.mean(np.concatenate(rewards))) == flat_result.reward  # replay is exact
-    assert end_x - start_x >= 1.5
+    assert float(np.mean(np.concatenate(rewards))) == result.reward  # replay is exact
+    return end_x - start_x
 
 
 def test_lowpower_scores_less_than_flat(flat_result, lowpower_result):
