@@ -43,7 +43,7 @@ try:
 except ImportError:  # running from a checkout without PYTHONPATH=src
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-from moghs.config import ConfigError  # noqa: E402
+from moghs.config import ConfigError, parse_overrides  # noqa: E402
 from moghs.control import planner_preset  # noqa: E402
 from moghs.experiments.store import RunStore, current_world_version  # noqa: E402
 
@@ -55,13 +55,11 @@ FIELDS = ["config", "planner", "design", "rules", "recorded", "seed", "reward", 
 def parse_config(text: str) -> tuple[str, dict]:
     """``quick`` or ``quick:warm_start_std=0.5,samples=10`` -> (preset, overrides)."""
     preset, _, rest = text.partition(":")
-    overrides = {}
-    for item in filter(None, rest.split(",")):
-        if "=" not in item:
-            raise ConfigError(f"--config {text}: '{item}' must look like field=value")
-        k, v = item.split("=", 1)
-        overrides[k.strip()] = v.strip()
-    planner_preset(preset, overrides)  # a bad name or value fails here, before any work
+    try:
+        overrides = parse_overrides([item for item in rest.split(",") if item])
+        planner_preset(preset, overrides)  # a bad name or value fails here, before any work
+    except ConfigError as exc:
+        raise ConfigError(f"--config {text}: {exc}") from None
     return preset, overrides
 
 
@@ -96,7 +94,7 @@ def walkers(run: Path, task: str, least: float, n: int) -> tuple[list[tuple], in
 
 
 def _evaluate(job):
-    label, preset, overrides, key, rules, recorded, task, seed = job
+    label, preset, overrides, planner, key, rules, recorded, task, seed = job
     import torch
     torch.set_num_threads(1)
     from moghs.grammar import load_grammar
@@ -104,7 +102,7 @@ def _evaluate(job):
     start = time.perf_counter()
     (res,) = evaluate_design(list(rules), [task], load_grammar(), seed=seed,
                              planner=planner_preset(preset, overrides), threads=1, parallel=False)
-    return dict(config=label, planner=planner_json(preset, overrides), design=key,
+    return dict(config=label, planner=planner, design=key,
                 rules=" ".join(map(str, rules)), recorded=repr(recorded), seed=seed,
                 reward="" if res.reward is None else repr(float(res.reward)), valid=res.valid,
                 physics_steps=res.physics_steps, seconds=round(time.perf_counter() - start, 3),
@@ -178,13 +176,14 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     path = out / "evaluations.csv"
     rows = list(csv.DictReader(path.open())) if path.exists() else []
+    planners = {c: planner_json(p, o) for c, (p, o) in configs.items()}
     for r in rows:
         c = r["config"]
-        if c in configs and r["planner"] != planner_json(*configs[c]):
+        if c in planners and r["planner"] != planners[c]:
             sys.exit(f"{path}: configuration {c} was planned with {r['planner']}; "
                      "use another --out or name")
     done = {(r["config"], r["design"], int(r["seed"])) for r in rows}
-    jobs = [(c, p, o, k, rules, rec, args.task, s) for c, (p, o) in configs.items()
+    jobs = [(c, p, o, planners[c], k, rules, rec, args.task, s) for c, (p, o) in configs.items()
             for k, rules, rec in designs for s in seeds if (c, k, s) not in done]
     new = not path.exists()
     with path.open("a", newline="") as f, get_context("spawn").Pool(args.workers) as pool:
