@@ -17,8 +17,9 @@ better) are marked in the table and the figure. Against ``paper`` each configura
 also gets its paired difference on the same cases with a standard error stratified by
 task (``spin``'s rewards spread over units, so differences of the mean below about 0.2
 are the seeds' luck), and its task gap, the RMS over the tasks of each task's paired
-difference: how far it is from scoring what ``paper`` scores, which is what a search
-preset has to do.
+difference: how far it is from scoring what ``paper`` scores. A gap that comes from
+scoring more than ``paper`` (the ``spin`` of noise 1.5) is a better planner there, not an
+unfaithful one; a shortfall on a task is what a search preset should avoid.
 
 Writes to ``--out`` (default ``results/planner-frontier``):
 
@@ -146,6 +147,19 @@ GRID: list[tuple[str, dict]] = [
                                         horizon_scale=0.75, warm_start_std=0.5)),  # quick
     ("mppi-s8-pt2-h0.75-ws0.5-r1", dict(first_samples=16, samples=8, plan_timestep=2,
                                         horizon_scale=0.75, warm_start_std=0.5)),
+    # a task's own noise (task_warm_start_std): fast's and quick's noise 0.5 on every task
+    # but spin, which plans with 1.5 (spin's best noise in the ws rows above)
+    ("mppi-s16-pt2-ws0.5-spin1.5-r1", dict(first_samples=32, samples=16, plan_timestep=2,
+                                           warm_start_std=0.5, task_warm_start_std="spin:1.5")),
+    ("mppi-s8-pt4-h0.75-ws0.5-spin1.5-r1", dict(first_samples=16, samples=8, plan_timestep=4,
+                                                horizon_scale=0.75, warm_start_std=0.5,
+                                                task_warm_start_std="spin:1.5")),
+    # spin's noise beyond 1.5 (spin only: the other tasks plan as in the rows above)
+    ("mppi-s16-pt2-ws0.5-spin2-r1", dict(first_samples=32, samples=16, plan_timestep=2,
+                                         warm_start_std=0.5, task_warm_start_std="spin:2")),
+    ("mppi-s8-pt4-h0.75-ws0.5-spin2-r1", dict(first_samples=16, samples=8, plan_timestep=4,
+                                              horizon_scale=0.75, warm_start_std=0.5,
+                                              task_warm_start_std="spin:2")),
 ]
 
 FIELDS = ["config", "design", "task", "seed", "reward", "valid", "reason", "physics_steps",
@@ -210,14 +224,15 @@ def check_configs(out: Path, grid: list[tuple[str, dict]]) -> None:
     """Refuse to mix evaluations of different settings under one name."""
     path = out / "configs.json"
     stored = json.loads(path.read_text()) if path.exists() else {}
-    now = {name: dataclasses.asdict(planner(o)) for name, o in grid}
+    # as JSON stores them (a task's own settings: lists, not tuples), to compare like with like
+    now = {name: json.loads(json.dumps(dataclasses.asdict(planner(o)))) for name, o in grid}
     if stored.get("world_version", WORLD_VERSION) != WORLD_VERSION:
         sys.exit(f"{out} holds evaluations of world version {stored['world_version']}, this is "
                  f"version {WORLD_VERSION}; use another --out")
     if stored and stored.get("seeds", [0, 1, 2]) != list(SEEDS):  # before --seeds: 0, 1, 2
         sys.exit(f"{out} holds the workload of seeds {stored.get('seeds', [0, 1, 2])}, not "
                  f"{list(SEEDS)}; use another --out")
-    defaults = dataclasses.asdict(PlannerConfig())
+    defaults = json.loads(json.dumps(dataclasses.asdict(PlannerConfig())))
     for name, fields in now.items():
         old = stored.get("configs", {}).get(name)
         # a field added to PlannerConfig since then, at its default, is the same planner

@@ -44,7 +44,7 @@ except ImportError:  # running from a checkout without PYTHONPATH=src
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from moghs.config import ConfigError, parse_overrides  # noqa: E402
-from moghs.control import planner_preset  # noqa: E402
+from moghs.control import PlannerConfig, planner_preset  # noqa: E402
 from moghs.experiments.store import RunStore, current_world_version  # noqa: E402
 
 DEFAULT_RUN = "results/flat-design-fast1000-scales/runs/moghs-s0"
@@ -63,9 +63,18 @@ def parse_config(text: str) -> tuple[str, dict]:
     return preset, overrides
 
 
-def planner_json(preset: str, overrides: dict) -> str:
-    """The planner's resolved fields, so a rerun notices a preset that changed since."""
-    return json.dumps(dataclasses.asdict(planner_preset(preset, overrides)), sort_keys=True)
+def planner_json(preset: str, overrides: dict, task: str) -> str:
+    """The planner's resolved fields for ``task``, so a rerun notices a preset that changed
+    since (a setting of another task's own, such as ``fast``'s spin noise, is not one)."""
+    config = planner_preset(preset, overrides).for_task(task)
+    return json.dumps(dataclasses.asdict(config), sort_keys=True)
+
+
+def same_planner(recorded: str, now: str) -> bool:
+    """Whether a row's planner is ``now``'s; a field added to PlannerConfig since the row
+    was written, at its default, is what that moghs planned with."""
+    defaults = json.loads(json.dumps(dataclasses.asdict(PlannerConfig())))
+    return {**defaults, **json.loads(recorded)} == {**defaults, **json.loads(now)}
 
 
 def walkers(run: Path, task: str, least: float, n: int) -> tuple[list[tuple], int]:
@@ -176,10 +185,10 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     path = out / "evaluations.csv"
     rows = list(csv.DictReader(path.open())) if path.exists() else []
-    planners = {c: planner_json(p, o) for c, (p, o) in configs.items()}
+    planners = {c: planner_json(p, o, args.task) for c, (p, o) in configs.items()}
     for r in rows:
         c = r["config"]
-        if c in planners and r["planner"] != planners[c]:
+        if c in planners and not same_planner(r["planner"], planners[c]):
             sys.exit(f"{path}: configuration {c} was planned with {r['planner']}; "
                      "use another --out or name")
     done = {(r["config"], r["design"], int(r["seed"])) for r in rows}

@@ -64,16 +64,18 @@ def test_the_presets_are_the_original_planners():
                                   episode_len=128, kappa=1.0, gamma=0.99, history_std=0.05,
                                   warm_start_std=0.25, threads=0, sampler="mppi", elites=None,
                                   knots=0, interpolation=None, replan=1, horizon_scale=1.0,
-                                  plan_timestep=1)
+                                  plan_timestep=1, task_warm_start_std=())
     assert PRESETS["tiny"] == dataclasses.replace(paper, first_samples=16, samples=16,
                                                   horizon=4, episode_len=16)
     # fast and quick: the original's MPPI with fewer samples on a coarser planning model
-    # (the frontier's choice)
+    # (the frontier's choice); fast spins with its own noise
     assert PRESETS["fast"] == dataclasses.replace(paper, first_samples=32, samples=16,
-                                                  plan_timestep=2, warm_start_std=0.5)
+                                                  plan_timestep=2, warm_start_std=0.5,
+                                                  task_warm_start_std=(("spin", 1.5),))
     assert PRESETS["quick"] == dataclasses.replace(paper, first_samples=16, samples=8,
                                                    plan_timestep=4, horizon_scale=0.75,
-                                                   warm_start_std=0.5)
+                                                   warm_start_std=0.5,
+                                                   task_warm_start_std=(("spin", 1.5),))
     assert set(PRESETS) == {"paper", "fast", "quick", "tiny"}
 
 
@@ -192,3 +194,35 @@ def test_horizon_scale_must_be_a_sensible_factor(bad):
 def test_horizon_scale_with_a_fixed_horizon_is_refused():
     with pytest.raises(ConfigError, match="horizon_scale.*horizon"):
         PlannerConfig(horizon=8, horizon_scale=0.5)
+
+
+# --------------------------------------------------------------------------- a task's own noise
+
+def test_a_tasks_own_noise_reads_the_same_however_it_is_written():
+    """``--set task_warm_start_std=wall:0.75,spin:1.5``, a dict and pairs are one setting:
+    sorted pairs, equal and hashing equal, so a resumed run compares like with like."""
+    written = [planner_preset("fast", {"task_warm_start_std": "wall:0.75, spin:1.5"}),
+               PlannerConfig(task_warm_start_std={"spin": 1.5, "wall": 0.75}),
+               PlannerConfig(task_warm_start_std=[["spin", 1.5], ("wall", 0.75)])]
+    assert {c.task_warm_start_std for c in written} == {(("spin", 1.5), ("wall", 0.75))}
+    assert hash(written[1]) == hash(PlannerConfig(task_warm_start_std="spin:1.5,wall:0.75"))
+    assert PlannerConfig(task_warm_start_std="").task_warm_start_std == ()
+
+
+def test_for_task_gives_the_named_task_its_noise_and_the_others_the_configs():
+    cfg = planner_preset("fast", {"task_warm_start_std": "spin:1.5"})
+    spin, flat = cfg.for_task("spin"), cfg.for_task("flat")
+    assert spin == dataclasses.replace(cfg, warm_start_std=1.5, task_warm_start_std=())
+    assert flat == dataclasses.replace(cfg, task_warm_start_std=())
+    assert flat.warm_start_std == 0.5
+    plain = PlannerConfig()
+    assert plain.for_task("spin") is plain
+
+
+@pytest.mark.parametrize("value, match", [
+    ("spin", "task:std pairs"), ("spin:x", "must be a number"), ("spin:-0.1", "0 or more"),
+    ("spin:nan", "finite"), ("spin:1,spin:2", "twice"), (":1", "pairs"),
+])
+def test_a_bad_tasks_own_noise_is_an_error_naming_the_field(value, match):
+    with pytest.raises(ConfigError, match=f"field 'task_warm_start_std'.*{match}"):
+        planner_preset("paper", {"task_warm_start_std": value})

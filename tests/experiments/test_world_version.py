@@ -454,3 +454,31 @@ def test_an_option_added_later_at_its_default_is_the_recorded_planner(tmp_path, 
     drive(store, settings)
     assert store.episodes_done() == 3
     store.close()
+
+
+def test_a_tasks_own_noise_counts_only_for_the_runs_tasks(tmp_path, monkeypatch):
+    """A preset that gives spin its own noise plans flat-design exactly as before: the
+    run records no entry for spin and continues; a run that plans spin records it."""
+    import dataclasses
+
+    import moghs.control.config as config
+    from moghs.experiments.runs import PLANNER_META, planner_fields
+
+    settings = _flat_settings()
+    RunStore.create(tmp_path / "r", settings.to_json()).close()
+    _one_checked_episode(tmp_path / "r", settings)
+    store = RunStore.open(tmp_path / "r")
+    assert json.loads(store.meta(PLANNER_META))["task_warm_start_std"] == {}
+    store.close()
+
+    own = dict(config.PRESETS, tiny=dataclasses.replace(config.PRESETS["tiny"],
+                                                        task_warm_start_std="spin:1.5"))
+    monkeypatch.setattr(config, "PRESETS", own)
+    store = RunStore.open(tmp_path / "r")
+    drive(store, settings)  # flat and design plan as they did
+    assert store.episodes_done() == 3
+    store.close()
+    spin = SearchSettings(algo="random", tasks=["spin", "design"], episodes=1, preset="tiny",
+                          algo_overrides={"depth": 15}, workers=1)
+    assert planner_fields(spin)["task_warm_start_std"] == {"spin": 1.5}
+    assert planner_fields(settings)["task_warm_start_std"] == {}

@@ -229,18 +229,13 @@ def _drive(store, settings, quiet: bool, executor=None) -> int:
 def _planner_line(store, settings: dict) -> str:
     """The planner the run recorded, as its differences from the original's (empty when it
     recorded none), and whether its preset still means that planner."""
-    import dataclasses
-
-    from moghs.control import PlannerConfig
     from moghs.config import ConfigError
-    from moghs.experiments.runs import planner_fields, recorded_planner
+    from moghs.experiments.runs import planner_differences, planner_fields, recorded_planner
     from moghs.search import SearchSettings
     recorded = recorded_planner(store)
     if recorded is None:
         return ""
-    original = dataclasses.asdict(PlannerConfig())
-    order = [k for k in original if k in recorded] + [k for k in recorded if k not in original]
-    diff = [f"{k} {recorded[k]}" for k in order if original.get(k) != recorded[k]]
+    diff = [f"{k} {_field_text(v)}" for k, v in planner_differences(recorded)]
     line = ", ".join(diff) + " (the original's otherwise)" if diff else "the original's"
     try:
         now = planner_fields(SearchSettings.from_json(settings))
@@ -250,6 +245,14 @@ def _planner_line(store, settings: dict) -> str:
         line += (f"; preset '{settings['preset']}' now means another planner, so this run is "
                  "not continued")
     return line
+
+
+def _field_text(value) -> str:
+    """A planner field as a user writes it with ``--set``: a task's own settings as
+    ``spin:1.5``, not as a Python dict."""
+    if isinstance(value, dict):
+        return ",".join(f"{k}:{v:g}" for k, v in value.items())
+    return str(value)
 
 
 def _print_front(members, tasks) -> None:

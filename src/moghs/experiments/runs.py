@@ -147,12 +147,27 @@ def planner_fields(settings: SearchSettings) -> dict | None:
     if not uses_world(settings) or not any(
             getattr(TASKS.get(t), "kind", None) == "mpc" for t in settings.tasks):
         return None
-    return _reward_fields(planner_preset(settings.preset, settings.planner_overrides))
+    return _reward_fields(planner_preset(settings.preset, settings.planner_overrides),
+                          settings.tasks)
 
 
-def _reward_fields(config: PlannerConfig) -> dict:
-    return {k: v for k, v in dataclasses.asdict(config).items()
-            if k not in PLANNER_EXECUTION_FIELDS}
+def _reward_fields(config: PlannerConfig, tasks=None) -> dict:
+    """The fields as JSON keeps them. A task's own settings count only for the run's tasks
+    (``tasks``; all when None): a preset that gives spin its own noise plans a flat-design
+    run exactly as before, so that run's recorded planner, and its resume, are unchanged."""
+    fields = {k: v for k, v in dataclasses.asdict(config).items()
+              if k not in PLANNER_EXECUTION_FIELDS}
+    fields["task_warm_start_std"] = {t: std for t, std in config.task_warm_start_std
+                                     if tasks is None or t in tasks}
+    return fields
+
+
+def planner_differences(recorded: dict) -> list[tuple[str, object]]:
+    """The recorded planner fields that differ from the original's (``paper``), in the
+    config's field order: how a run's planner is described in one line."""
+    original = _reward_fields(PlannerConfig())
+    order = [k for k in original if k in recorded] + [k for k in recorded if k not in original]
+    return [(k, recorded[k]) for k in order if original.get(k) != recorded[k]]
 
 
 def recorded_planner(store: RunStore) -> dict | None:

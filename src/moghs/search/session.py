@@ -38,7 +38,7 @@ class SearchSettings:
 
     def validate(self) -> None:
         """Every check that can fail, before anything is written: a run that exists can run."""
-        from moghs.tasks import TASKS, UnknownTaskError
+        from moghs.tasks import TASKS, UnknownTaskError, check_planner_tasks
         cls = algorithm_class(self.algo)  # raises UnknownAlgorithmError
         if not self.tasks:
             raise ConfigError("at least one task is needed")
@@ -56,7 +56,7 @@ class SearchSettings:
         check_parallelism("workers", self.workers)  # above the cores: lowered, with a warning
         if self.checkpoint_every < 1:
             raise ConfigError("checkpoint_every must be at least 1")
-        planner_preset(self.preset, self.planner_overrides)
+        check_planner_tasks(planner_preset(self.preset, self.planner_overrides))
         cls.check(self.algorithm_config(), tuple(self.tasks))
 
     def algorithm_config(self):

@@ -5,11 +5,12 @@ makes one; ``evaluate_design(rules, ["flat", "design"])`` scores a design.
 """
 
 from . import catalog  # noqa: F401  (registers the built-in tasks)
-from .base import (KINDS, MPCTask, Task, TaskResult, TASKS, UnknownTaskError, get_task, list_tasks,
-                   make_reward, parse_task_list, register_task)
+from .base import (KINDS, MPCTask, Task, TaskResult, TASKS, UnknownTaskError, check_planner_tasks,
+                   get_task, list_tasks, make_reward, parse_task_list, register_task)
 from .evaluate import evaluate_design, evaluate_robot
 
-__all__ = ["KINDS", "MPCTask", "Task", "TaskResult", "TASKS", "UnknownTaskError", "get_task",
+__all__ = ["KINDS", "MPCTask", "Task", "TaskResult", "TASKS", "UnknownTaskError",
+           "check_planner_tasks", "get_task",
            "list_tasks", "make_reward", "parse_task_list", "register_task", "evaluate_design",
            "evaluate_robot"]
 

@@ -103,6 +103,7 @@ class MPCTask(Task):
 
     def evaluate(self, robot, presim, seed, planner, threads=0, inputs=None, progress=None):
         start = time.perf_counter()
+        planner = planner.for_task(self.name)
         world = self.build_world(robot, presim)
         fn = self.reward_fn(world)
         if inputs is not None:
@@ -151,6 +152,24 @@ def get_task(name: str, **overrides) -> Task:
     except KeyError:
         raise UnknownTaskError(name) from None
     return cls(**overrides)
+
+
+def check_planner_tasks(planner: PlannerConfig) -> None:
+    """The tasks a planner config gives its own settings must be planner tasks: a name
+    that is misspelt, or a task that never plans, would be a setting accepted and ignored."""
+    from moghs.config import ConfigError
+    for name, _ in planner.task_warm_start_std:
+        if name not in TASKS:
+            raise ConfigError(f"field 'task_warm_start_std' names task '{name}', which does not "
+                              f"exist; planner tasks: {', '.join(_planner_tasks())}")
+        if TASKS[name].kind != "mpc":
+            raise ConfigError(f"field 'task_warm_start_std' names task '{name}', which does not "
+                              f"plan ({TASKS[name].kind}); planner tasks: "
+                              f"{', '.join(_planner_tasks())}")
+
+
+def _planner_tasks() -> list[str]:
+    return sorted(n for n, c in TASKS.items() if c.kind == "mpc")
 
 
 def list_tasks() -> list[tuple[str, str, str]]:

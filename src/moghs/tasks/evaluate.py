@@ -25,7 +25,7 @@ from moghs.robot.links import build_normalized_robot
 from moghs.robot.presim import presimulate
 
 from . import catalog  # noqa: F401  (registers the built-in tasks)
-from .base import TaskResult, get_task
+from .base import TaskResult, check_planner_tasks, get_task
 
 
 Inputs = Union[np.ndarray, str, os.PathLike]  # an array, or the path of a .npy file
@@ -146,6 +146,7 @@ def evaluate_design(rules: Sequence[int], task_names: Sequence[str], grammar: Gr
         check_seed("seed", s)
     for name in task_names:  # fail fast on names before any work
         get_task(name, **(task_overrides or {}).get(name, {}))
+    check_planner_tasks(planner)
     inputs = {n: _MappedInputs(v, open_inputs(v)) if isinstance(v, (str, os.PathLike)) else v
               for n, v in (inputs or {}).items()}
     graph = grammar.derive(rules, max_rules=max_rules, max_nodes=max_nodes)
@@ -179,6 +180,7 @@ def evaluate_robot(robot, pre, task_names, seed: int | Sequence[int] = 0, planne
         raise ValueError(f"{len(seeds)} seeds for {len(task_names)} tasks")
     for s in seeds:
         check_seed("seed", s)
+    check_planner_tasks(planner)
     task_overrides = task_overrides or {}
     kinds = {n: get_task(n, **task_overrides.get(n, {})).kind for n in task_names}
     planned = [n for n in task_names if kinds[n] == "mpc"]
