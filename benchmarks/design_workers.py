@@ -27,8 +27,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
-import platform
 import subprocess
 import sys
 import time
@@ -125,7 +123,8 @@ def main(argv=None) -> int:
     if args.child:
         print(json.dumps(one(args.run, counts[0], args.passes, args.slots, args.per_slot)))
         return 0
-    print(f"machine: {os.cpu_count()} cores ({platform.processor() or platform.machine()}); "
+    from moghs.machine import describe as describe_machine
+    print(f"machine: {describe_machine()}; "
           f"{args.run}")
     print(f"{'W':>3} {'episode':>8} {'B':>4} {'restore s':>10} "
           + " ".join(f"{f'pass {i} s':>9}" for i in range(args.passes))

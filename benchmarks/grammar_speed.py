@@ -78,7 +78,8 @@ def report(r: dict, grammar, args) -> None:
     apps_rate = r["applications"] / r["apply_s"] if r["apply_s"] else float("nan")
     app_rate = r["applicable_calls"] / r["applicable_s"] if r["applicable_s"] else float("nan")
     steps_rate = r["applications"] / r["wall_s"]
-    print(f"machine           : {platform.machine()} {platform.processor() or ''}".rstrip())
+    from moghs.machine import describe as describe_machine
+    print(f"machine           : {platform.machine()}, {describe_machine()}")
     print(f"cores             : os.cpu_count()={os.cpu_count()}, usable={affinity} "
           "(the benchmark is single-threaded)")
     print(f"python            : {platform.python_implementation()} {platform.python_version()}")

@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -71,7 +69,8 @@ def main() -> None:
         robot = build_normalized_robot(grammar.derive(README_DESIGNS[name]))
         return robot, presimulate(robot)
 
-    print(f"machine: {os.cpu_count()} cores ({platform.processor() or platform.machine()})")
+    from moghs.machine import describe as describe_machine
+    print(f"machine: {describe_machine()}")
     if not args.no_rewards:
         print(f"paper planner on flat; the original's Flat design: {ORIGINAL_FLAT}")
         for c in values:

@@ -19,8 +19,6 @@ seconds per evaluation.
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import time
 
 import mujoco
@@ -92,7 +90,8 @@ def main() -> None:
     robot = build_normalized_robot(load_grammar().derive(README_DESIGNS["Flat"]))
     pre = presimulate(robot)
     task = get_task("flat")
-    print(f"machine: {os.cpu_count()} cores ({platform.processor() or platform.machine()}); "
+    from moghs.machine import describe as describe_machine
+    print(f"machine: {describe_machine()}; "
           f"threads used: {threads}; mujoco {mujoco.__version__}; world version {WORLD_VERSION}")
     print(f"design: README Flat ({len(robot.links)} links, {robot.dof} DOF) on flat, seed {args.seed}")
     for name in names:

@@ -52,7 +52,6 @@ import csv  # noqa: E402
 import dataclasses  # noqa: E402
 import json  # noqa: E402
 import multiprocessing  # noqa: E402
-import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -65,6 +64,7 @@ except ImportError:  # running from a checkout without PYTHONPATH=src
 import numpy as np  # noqa: E402
 
 from moghs.control import PlannerConfig, planner_preset  # noqa: E402
+from moghs.machine import describe as describe_machine  # noqa: E402
 from moghs.grammar.examples import README_DESIGNS  # noqa: E402
 from moghs.sim.world import WORLD_VERSION  # noqa: E402
 
@@ -354,8 +354,8 @@ def write_tables(out: Path, points: list[Point], grid: list[tuple[str, dict]],
     lines = [f"# Planner frontier (world version {WORLD_VERSION})", "",
              f"Workload: {len(DESIGNS)} README designs x seeds {list(SEEDS)} x tasks "
              f"{', '.join(TASKS)} = {len(workload())} evaluations per configuration; invalid "
-             f"evaluations count as {INVALID_REWARD:g}. Machine: {os.cpu_count()} cores "
-             f"({platform.processor() or platform.machine()}); seconds are per evaluation with "
+             f"evaluations count as {INVALID_REWARD:g}. Machine: {describe_machine()}; "
+             "seconds are per evaluation with "
              "one planner thread, two evaluations running at once. `*`: non-dominated on the "
              f"compared tasks ({', '.join(tasks) or 'none yet'}"
              + ("" if tasks == TASKS else ": the workload is not complete yet, so configurations "

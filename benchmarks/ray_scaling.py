@@ -66,7 +66,6 @@ os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 
 import argparse  # noqa: E402
 import logging  # noqa: E402
-import platform  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -244,7 +243,8 @@ def main(argv=None) -> int:
     from moghs.control.config import PRESETS
     ray = import_ray()
     cpus = [int(c) for c in args.cpus.split(",") if c]
-    print(f"machine: {os.cpu_count()} cores ({platform.processor() or platform.machine()}); "
+    from moghs.machine import describe as describe_machine
+    print(f"machine: {describe_machine()}; "
           f"ray {ray.__version__}; MOGHS at the paper's hyper-parameters, design_workers "
           f"{args.design_workers}, overlap_learning {args.overlap_learning}; sleep {args.sleep} s "
           f"per evaluation; {args.episodes} timed episodes after 1 warm-up")

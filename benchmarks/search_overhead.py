@@ -100,7 +100,8 @@ def main(argv=None) -> int:
     ks = [recorder.infos[e]["num_samples"] for e in measured]
     import torch
     med_design, med_learn = statistics.median(design), statistics.median(learn)
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} "
+    from moghs.machine import describe as describe_machine
+    print(f"machine: {describe_machine()}, {platform.machine()}, torch {torch.__version__} "
           f"({torch.get_num_threads()} threads), OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}")
     print(f"settings: MOGHS K={PAPER['num_samples']} depth={PAPER['depth']} "
           f"opt_iter={PAPER['opt_iter']} batch={PAPER['batch_size']} N_w={PAPER['num_weights']} "

@@ -29,7 +29,6 @@ import argparse
 import csv
 import dataclasses
 import json
-import platform
 import statistics
 import sys
 import time
@@ -45,6 +44,7 @@ except ImportError:  # running from a checkout without PYTHONPATH=src
 
 from moghs.config import ConfigError, parse_overrides  # noqa: E402
 from moghs.control import PlannerConfig, planner_preset  # noqa: E402
+from moghs.machine import cpu_model  # noqa: E402
 from moghs.experiments.store import RunStore, current_world_version  # noqa: E402
 
 DEFAULT_RUN = "results/flat-design-fast1000-scales/runs/moghs-s0"
@@ -116,16 +116,6 @@ def _evaluate(job):
                 reward="" if res.reward is None else repr(float(res.reward)), valid=res.valid,
                 physics_steps=res.physics_steps, seconds=round(time.perf_counter() - start, 3),
                 world_version=current_world_version())
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def table(rows: list[dict], configs: list[str], designs: list[tuple], least: float,
