@@ -133,3 +133,18 @@ def test_runs_show_prints_the_recorded_planner(tmp_path, capsys, monkeypatch):
     assert main(["runs", "show", str(run)]) == 0
     (line,) = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("planner ")]
     assert line.endswith("; preset 'tiny' now means another planner, so this run is not continued")
+
+
+def test_runs_show_writes_a_tasks_own_noise_as_it_is_set(tmp_path, capsys):
+    """``--planner-set task_warm_start_std=spin:1.5`` reads back in the same words, and only
+    for the tasks the run plans (a flat run with a spin entry records none)."""
+    run = tmp_path / "spin"
+    assert main(["search", "--algo", "random", "--tasks", "spin,design", "--preset", "tiny",
+                 "--episodes", "1", "--workers", "1", "--set", "depth=15", "--quiet",
+                 "--planner-set", "task_warm_start_std=spin:1.5,flat:0.5",
+                 "--out", str(run)]) == 0
+    capsys.readouterr()
+    assert main(["runs", "show", str(run)]) == 0
+    (line,) = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("planner ")]
+    assert line == ("planner    first_samples 16, samples 16, horizon 4, episode_len 16, "
+                    "task_warm_start_std spin:1.5 (the original's otherwise)")
