@@ -191,6 +191,21 @@ def test_plot_hypervolume_unequal_seed_lengths(tmp_path):
     assert_images(plot_hypervolume(curves, stem, title="HV", ylabel="hypervolume (origin ref)"), stem)
 
 
+def test_a_curve_that_jumps_to_near_its_end_is_drawn_zoomed():
+    """flat-design's curves jump from 0 to 40 in a few evaluations and then differ by 1:
+    the y range leaves the climb out; curves that climb all along keep their full range."""
+    from moghs.experiments.plots import zoomed_limits
+
+    jump = np.concatenate([[0.0, 20.0], np.linspace(40.0, 41.0, 98)])
+    other = np.concatenate([[5.0], np.linspace(40.2, 40.6, 99)])
+    (lo, hi), skip, first = zoomed_limits([jump, other])
+    assert skip == 5 and first == 0.0
+    assert 39.0 < lo < jump[5] and 41.0 < hi < 41.2
+    assert zoomed_limits([np.linspace(0.0, 10.0, 100)]) is None  # a steady climb: no zoom
+    assert zoomed_limits([np.full(50, 3.0)]) is None  # nothing to spread over
+    assert zoomed_limits([np.array([1.0])]) is None and zoomed_limits([]) is None
+
+
 def test_plot_hypervolume_rejects_wrong_shapes(tmp_path):
     with pytest.raises(ValueError, match=r"curves\['moghs'\]\[1\].*1-D"):
         plot_hypervolume({"moghs": [np.zeros(5), np.zeros((5, 2))]}, tmp_path / "bad")

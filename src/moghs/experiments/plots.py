@@ -322,6 +322,7 @@ def plot_hypervolume(curves: dict[str, Sequence[np.ndarray]], out_stem: str | Pa
 
     fig = Figure(figsize=(8.0, 5.0), layout="constrained")
     ax = fig.add_subplot(1, 1, 1)
+    drawn: list[np.ndarray] = []  # every series on the axes, for the zoom
     for label, arrs in data.items():
         colour = styles[label][0]
         if not arrs:
@@ -332,11 +333,21 @@ def plot_hypervolume(curves: dict[str, Sequence[np.ndarray]], out_stem: str | Pa
         x = np.arange(1, common + 1)
         ax.plot(x, stack.mean(axis=0), color=colour, lw=1.8,
                 label=_wrap(f"{label} ({len(arrs)} seed{'s' if len(arrs) > 1 else ''})"))
+        drawn.append(stack.mean(axis=0))
         if len(arrs) > 1:
             ax.fill_between(x, stack.min(axis=0), stack.max(axis=0), color=colour, alpha=0.2, lw=0)
+            drawn += [stack.min(axis=0), stack.max(axis=0)]
         for a in arrs:
             if len(a) > common:  # start at the last common episode so the line joins up
                 ax.plot(np.arange(common, len(a) + 1), a[common - 1:], color=colour, lw=0.8, alpha=0.6)
+                drawn.append(a)
+    zoom = zoomed_limits(drawn)
+    if zoom is not None:
+        (lo, hi), skip, first = zoom
+        ax.set_ylim(lo, hi)
+        ax.text(0.99, 0.02, f"y axis zoomed: the curves rise from {first:.4g} over the first "
+                f"{skip} evaluations", transform=ax.transAxes, ha="right", va="bottom",
+                fontsize="x-small", color="0.35")
     ax.set_xlabel("evaluations (one per episode where --batch is 1)")
     ax.set_ylabel(_wrap(ylabel))
     ax.grid(alpha=0.3)
@@ -344,6 +355,36 @@ def plot_hypervolume(curves: dict[str, Sequence[np.ndarray]], out_stem: str | Pa
                title="line: mean\nband: min–max\nover common evaluations", title_fontsize="x-small")
     fig.suptitle(textwrap.fill(title or "Hypervolume", 80))
     return _save(fig, out_stem)
+
+
+ZOOM_SKIP = 0.05  # the fraction of the evaluations left out of the zoomed y range
+
+
+def zoomed_limits(series: Sequence[np.ndarray]) -> tuple[tuple[float, float], int, float] | None:
+    """((low, high), skip, first): y limits that leave out the first ``skip`` evaluations'
+    climb, and the lowest value it starts from; None when zooming would show no more.
+
+    A hypervolume curve jumps in its first evaluations to near its final value (on
+    flat-design the single-link robot alone gives 40 of 41), and an axis from 0 then
+    draws every algorithm on one flat line: the differences a comparison is about are
+    the last few per cent of the range. The zoom is taken only when that climb is more
+    than the whole remaining spread, and the plot says so.
+    """
+    series = [np.asarray(a, dtype=np.float64) for a in series if len(a)]
+    if not series:
+        return None
+    longest = max(len(a) for a in series)
+    skip = max(1, int(np.ceil(ZOOM_SKIP * longest)))
+    later = [a[skip:] for a in series if len(a) > skip]
+    if not later:
+        return None
+    lo = min(float(a.min()) for a in later)
+    hi = max(float(a.max()) for a in series)
+    first = min(float(a.min()) for a in series)
+    spread = hi - lo
+    if spread <= 0 or lo - first <= spread:
+        return None
+    return (lo - 0.08 * spread, hi + 0.05 * spread), skip, first
 
 
 def hypervolume_curve(points: np.ndarray, ref: np.ndarray | None = None, every: int = 1) -> np.ndarray:
