@@ -32,6 +32,7 @@ import numpy as np
 import pytest
 
 from moghs.grammar import load_grammar
+from moghs.grammar.examples import README_DESIGNS
 from moghs.grammar.types import Edge, EdgeAttrs, Graph, JointType, LinkShape, Node, NodeAttrs
 from moghs.robot import build_normalized_robot, build_robot, presimulate
 from moghs.sim.motors import MotorConfig, bullet_matched_stiffness
@@ -46,8 +47,7 @@ HEAVY_DENSITY = 1e6
 # A simple apr30 quadruped: two body segments (fixed body joint), each with a mirrored pair
 # of legs (obtuse lift hinge, long limb link). 10 links, 4 DOF; it stands on its 4 feet.
 QUADRUPED = [0, 7, 1, 6, 10, 2, 2, 18, 18, 9, 9, 5, 5]
-FLAT_DESIGN = [0, 12, 7, 1, 12, 3, 10, 1, 3, 1, 12, 12, 1, 3, 10, 2, 16, 8, 1, 3, 12, 4, 1, 3, 2,
-               12, 18, 9, 18, 8, 5, 5, 1, 12, 6, 3]
+FLAT_DESIGN = README_DESIGNS["Flat"]
 SAG_LIMIT = 0.02  # rad, §10.2 test 3
 
 

@@ -21,13 +21,13 @@ import numpy as np
 import pytest
 
 from moghs.grammar import load_grammar
+from moghs.grammar.examples import README_DESIGNS
 from moghs.grammar.types import Edge, EdgeAttrs, Graph, JointType, LinkShape, Node, NodeAttrs
 from moghs.robot import build_normalized_robot, build_robot, presimulate
 from moghs.sim.world import STATE_SPEC, build_world
 
-FLAT_DESIGN = [0, 12, 7, 1, 12, 3, 10, 1, 3, 1, 12, 12, 1, 3, 10, 2, 16, 8, 1, 3, 12, 4, 1, 3, 2,
-               12, 18, 9, 18, 8, 5, 5, 1, 12, 6, 3]
-RIDGED_DESIGN = [0, 7, 1, 13, 1, 2, 16, 12, 13, 6, 4, 19, 4, 17, 5, 3, 2, 16, 4, 5, 18, 9, 8, 9, 9, 8]
+FLAT_DESIGN = README_DESIGNS["Flat"]
+RIDGED_DESIGN = README_DESIGNS["Ridged"]
 FOLD_BACK = (0.0, 0.0, 0.0, 1.0)  # joint_rot of 180° about z: the child lies back along its parent
 SETTLE_STEPS = 120  # 0.5 s: the README designs are standing on their feet by then
 

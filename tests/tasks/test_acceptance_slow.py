@@ -17,13 +17,13 @@ import pytest
 from moghs.control import planner_preset
 from moghs.control.mppi import MainSimulation
 from moghs.grammar import load_grammar
+from moghs.grammar.examples import README_DESIGNS
 from moghs.robot import build_normalized_robot, presimulate
 from moghs.tasks import get_task
 
 pytestmark = pytest.mark.slow
 
-FLAT_DESIGN = [0, 12, 7, 1, 12, 3, 10, 1, 3, 1, 12, 12, 1, 3, 10, 2, 16, 8, 1, 3, 12, 4, 1, 3, 2,
-               12, 18, 9, 18, 8, 5, 5, 1, 12, 6, 3]
+FLAT_DESIGN = README_DESIGNS["Flat"]
 SINGLE_LINK = [0, 7, 6, 3]
 PAPER = planner_preset("paper")
 

@@ -27,6 +27,7 @@ from moghs.control import planner_preset
 from moghs.control.mppi import (MAX_ROOT_HEIGHT, MAX_ROOT_SPEED, MainSimulation, blow_up_reason,
                                 replay_episode)
 from moghs.grammar import load_grammar
+from moghs.grammar.examples import README_DESIGNS
 from moghs.robot import build_normalized_robot, presimulate
 from moghs.robot.kinematics import mat_to_quat, quat_to_mat
 from moghs.sim.world import build_world
@@ -37,8 +38,7 @@ from moghs.tasks.rewards import LinkExtent, dot_product_reward, root_axes, spin_
 SINGLE_LINK = [0, 7, 6, 3]
 BIPED = [0, 7, 6, 2, 17, 8, 5]
 QUADRUPED = [0, 7, 1, 6, 10, 2, 2, 18, 18, 9, 9, 5, 5]
-FLAT_DESIGN = [0, 12, 7, 1, 12, 3, 10, 1, 3, 1, 12, 12, 1, 3, 10, 2, 16, 8, 1, 3, 12, 4, 1, 3, 2,
-               12, 18, 9, 18, 8, 5, 5, 1, 12, 6, 3]
+FLAT_DESIGN = README_DESIGNS["Flat"]
 MOGHS_TASKS = {"flat": "mpc", "lowpower": "mpc", "wall": "mpc", "jump": "mpc", "spin": "mpc",
                "design": "design", "height": "passive"}
 ROBOGRAMMAR_TERRAINS = ["flat", "ridged", "gap", "stepped", "wall", "frozen", "hill", "new_ridged",
