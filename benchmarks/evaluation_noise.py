@@ -47,7 +47,8 @@ from moghs.experiments.store import RunStore, current_world_version  # noqa: E40
 from moghs.search import SearchSettings  # noqa: E402
 from moghs.tasks import TASKS  # noqa: E402
 
-FIELDS = ["design", "rules", "task", "recorded", "seed", "reward", "valid", "reason", "seconds"]
+FIELDS = ["design", "rules", "task", "recorded", "seed", "reward", "valid", "reason", "seconds",
+          "world_version", "planner"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,6 +90,12 @@ def spread_along(front: list[FrontDesign], task: str, n: int) -> list[FrontDesig
     return [ranked[i] for i in picks]
 
 
+def planner_stamp(planner, task: str) -> str:
+    """The planner a task's evaluations were made with, as JSON: rows of another planner
+    are kept but not reused."""
+    return json.dumps(dataclasses.asdict(planner.for_task(task)), sort_keys=True)
+
+
 def _evaluate(job):
     key, rules, task, seed, grammar, planner = job
     import torch
@@ -97,7 +104,8 @@ def _evaluate(job):
     from moghs.tasks import evaluate_design
     (res,) = evaluate_design(list(rules), [task], load_grammar(grammar), seed=seed,
                              planner=planner, threads=1, parallel=False)
-    return key, task, seed, float(res.reward), bool(res.valid), res.reason or "", float(res.seconds)
+    reward = float("nan") if res.reward is None else float(res.reward)
+    return key, task, seed, reward, bool(res.valid), res.reason or "", float(res.seconds)
 
 
 def main() -> None:
@@ -126,24 +134,45 @@ def main() -> None:
 
     front, versions, planners = union_front(exp, tasks)
     chosen = spread_along(front, planned[0], args.designs)
-    jobs = [(d.key, d.rules, t, s, spec.get("grammar", "terrestrial"), planner)
-            for d in chosen for t in planned for s in range(args.seeds)]
-    print(f"{exp}: union front of {len(front)} designs; re-evaluating {len(chosen)} on "
-          f"{', '.join(planned)} with seeds 0-{args.seeds - 1} ({len(jobs)} evaluations, "
-          f"preset {spec['preset']})", flush=True)
-    with Pool(args.workers) as pool:
-        results = pool.map(_evaluate, jobs, chunksize=1)
-
     out = args.out or exp / "noise"
     out.mkdir(parents=True, exist_ok=True)
+    # Earlier rows are kept, whatever they were measured with (a design that has left the
+    # front, another planner or world): a rerun reuses those of this planner and world
+    # and adds the rest, so it neither repeats work nor drops measurements.
+    path = out / "evaluations.csv"
+    rows = list(csv.DictReader(path.open(newline=""))) if path.exists() else []
+    version = str(current_world_version())
+    stamp = {t: planner_stamp(planner, t) for t in planned}
+    done = {(r["design"], r["task"], int(r["seed"])): r for r in rows
+            if r.get("world_version") == version and r.get("planner") == stamp.get(r["task"])}
+    jobs = [(d.key, d.rules, t, s, spec.get("grammar", "terrestrial"), planner)
+            for d in chosen for t in planned for s in range(args.seeds)
+            if (d.key, t, s) not in done]
+    print(f"{exp}: union front of {len(front)} designs; re-evaluating {len(chosen)} on "
+          f"{', '.join(planned)} with seeds 0-{args.seeds - 1} ({len(jobs)} evaluations to run, "
+          f"{len(chosen) * len(planned) * args.seeds - len(jobs)} reused; preset "
+          f"{spec['preset']})", flush=True)
+    with Pool(args.workers) as pool:
+        fresh = pool.map(_evaluate, jobs, chunksize=1)
     by_key = {d.key: d for d in chosen}
-    with open(out / "evaluations.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(FIELDS)
-        for key, task, seed, reward, valid, reason, seconds in results:
-            d = by_key[key]
-            w.writerow([key, " ".join(map(str, d.rules)), task, d.rewards[task], seed, reward,
-                        valid, reason, round(seconds, 3)])
+    for key, task, seed, reward, valid, reason, seconds in fresh:
+        d = by_key[key]
+        row = dict(design=key, rules=" ".join(map(str, d.rules)), task=task,
+                   recorded=repr(d.rewards[task]), seed=str(seed),
+                   reward="" if reward != reward else repr(reward), valid=str(valid),
+                   reason=reason, seconds=str(round(seconds, 3)), world_version=version,
+                   planner=stamp[task])
+        rows.append(row)
+        done[(key, task, seed)] = row
+    tmp = path.with_suffix(".csv.tmp")
+    with tmp.open("w", newline="") as f:
+        w = csv.DictWriter(f, FIELDS, restval="")
+        w.writeheader()
+        w.writerows(rows)
+    tmp.replace(path)
+    results = [(k, t, s, float(r["reward"]) if r["reward"] else float("nan"), r["valid"] == "True",
+                r["reason"], float(r["seconds"]))
+               for (k, t, s), r in done.items() if k in by_key and s < args.seeds]
 
     notes = []
     if versions != {current_world_version()}:
