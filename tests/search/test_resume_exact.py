@@ -4,8 +4,11 @@ The repro of the issue (moghs, design,height, mock, 60 episodes, seed 7, opt_ite
 num_samples=4): killed and resumed, the evaluations used to differ from episode 52-54
 on, because a resumed run knew only the design states on evaluated paths and met the
 others by other routes (other node orders, other float sums in the heuristic). The
-default suite runs the repro (nsga2's is in test_nsga2.py); ``-m slow`` runs ghs, two more
-seeds of each algorithm and dweights (11 sub-runs, 66 episodes) on seed 1 too.
+default suite checks that cause directly (every state a restored run knows has the
+uninterrupted run's derivation and features) and SIGKILLs batched MOGHS runs with a
+learning thread or forked slots; ``-m slow`` runs the 60-episode repro itself (about
+160 s), ghs, two more seeds of each algorithm and dweights (11 sub-runs, 66 episodes) on
+seed 1 too (nsga2's SIGKILL resume is in test_nsga2.py).
 """
 
 from __future__ import annotations
@@ -42,6 +45,8 @@ def _check(tmp_path, algo, seed, episodes=60, kills=(13, 29, 41, 52)):
     assert resumed == straight
 
 
+@pytest.mark.slow  # 162 s of the default suite's 19 min on a fresh clone (21 December); its cause is
+# checked directly by test_a_restored_run_knows_every_design_state_by_the_uninterrupted_run_s_route
 def test_the_seed_7_repro_resumes_exactly(tmp_path):
     _check(tmp_path, "moghs", 7)
 
@@ -83,20 +88,35 @@ def test_sigkill_resume_is_exact_on_more_seeds(tmp_path, algo, seed):
            kills=(7, 19, 33, 47, 58))
 
 
+def _fixture_run(name: str) -> list:
+    """One recorded run of the fixture, as its evaluations (in a worker process)."""
+    data = json.loads(FIXTURE.read_text())
+    case = data["runs"][name]
+    overrides = {} if name == "random" else dict(data["overrides"])
+    s = SearchSettings(evaluator="mock", workers=1, algo_overrides=overrides, **case["settings"])
+    algo, evaluator = build(s)
+    rec = MemoryRecorder()
+    try:
+        run_search(algo, evaluator, rec)
+    finally:
+        evaluator.close()
+    return [[e.episode, e.key, list(e.rules), list(e.seeds), e.outcome.rewards]
+            for e in rec.evaluations()]
+
+
 def test_the_episode_loop_reproduces_its_recorded_fixture():
     """Short mock runs recorded with the loop as it was before the seam change (and before
-    batched episodes): the same seeds must still give the same designs and rewards."""
+    batched episodes): the same seeds must still give the same designs and rewards. The
+    runs are independent, so they run in two spawned processes (a fresh interpreter each,
+    as a search's own process is: nothing of this one's state can make them pass)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
     data = json.loads(FIXTURE.read_text())
-    for name, case in data["runs"].items():
-        overrides = {} if name == "random" else dict(data["overrides"])
-        s = SearchSettings(evaluator="mock", workers=1, algo_overrides=overrides,
-                           **case["settings"])
-        algo, evaluator = build(s)
-        rec = MemoryRecorder()
-        run_search(algo, evaluator, rec)
-        got = [[e.episode, e.key, list(e.rules), list(e.seeds), e.outcome.rewards]
-               for e in rec.evaluations()]
-        assert got == case["evaluations"], name
+    names = list(data["runs"])
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        for name, got in zip(names, pool.map(_fixture_run, names)):
+            assert got == data["runs"][name]["evaluations"], name
 
 
 @pytest.mark.parametrize("algo", ["moghs", "ghs"])
