@@ -42,6 +42,7 @@ except ImportError:  # running from a checkout without PYTHONPATH=src
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from moghs.control import planner_preset  # noqa: E402
+from moghs.control.config import stored_fields  # noqa: E402
 from moghs.experiments.runs import planner_fields, recorded_planner  # noqa: E402
 from moghs.experiments.store import RunStore, current_world_version  # noqa: E402
 from moghs.search import SearchSettings  # noqa: E402
@@ -93,7 +94,7 @@ def spread_along(front: list[FrontDesign], task: str, n: int) -> list[FrontDesig
 def planner_stamp(planner, task: str) -> str:
     """The planner a task's evaluations were made with, as JSON: rows of another planner
     are kept but not reused."""
-    return json.dumps(dataclasses.asdict(planner.for_task(task)), sort_keys=True)
+    return json.dumps(stored_fields(planner.for_task(task)), sort_keys=True)
 
 
 def _evaluate(job):

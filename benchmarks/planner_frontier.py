@@ -64,6 +64,7 @@ except ImportError:  # running from a checkout without PYTHONPATH=src
 import numpy as np  # noqa: E402
 
 from moghs.control import PlannerConfig, planner_preset  # noqa: E402
+from moghs.control.config import stored_fields, with_new_defaults  # noqa: E402
 from moghs.machine import describe as describe_machine  # noqa: E402
 from moghs.grammar.examples import README_DESIGNS  # noqa: E402
 from moghs.sim.world import WORLD_VERSION  # noqa: E402
@@ -224,20 +225,17 @@ def check_configs(out: Path, grid: list[tuple[str, dict]]) -> None:
     """Refuse to mix evaluations of different settings under one name."""
     path = out / "configs.json"
     stored = json.loads(path.read_text()) if path.exists() else {}
-    # as JSON stores them (a task's own settings: lists, not tuples), to compare like with like
-    now = {name: json.loads(json.dumps(dataclasses.asdict(planner(o)))) for name, o in grid}
+    now = {name: stored_fields(planner(o)) for name, o in grid}
     if stored.get("world_version", WORLD_VERSION) != WORLD_VERSION:
         sys.exit(f"{out} holds evaluations of world version {stored['world_version']}, this is "
                  f"version {WORLD_VERSION}; use another --out")
     if stored and stored.get("seeds", [0, 1, 2]) != list(SEEDS):  # before --seeds: 0, 1, 2
         sys.exit(f"{out} holds the workload of seeds {stored.get('seeds', [0, 1, 2])}, not "
                  f"{list(SEEDS)}; use another --out")
-    defaults = json.loads(json.dumps(dataclasses.asdict(PlannerConfig())))
     for name, fields in now.items():
         old = stored.get("configs", {}).get(name)
         # a field added to PlannerConfig since then, at its default, is the same planner
-        if old is not None and {**{k: v for k, v in defaults.items() if k not in old},
-                                **old} != fields:
+        if old is not None and with_new_defaults(old) != fields:
             sys.exit(f"{out}: configuration '{name}' changed since its evaluations were made "
                      f"({old} -> {fields}); rename it or use another --out")
     merged = {**stored.get("configs", {}), **now}

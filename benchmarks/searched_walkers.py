@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
 import json
 import statistics
 import sys
@@ -43,7 +42,8 @@ except ImportError:  # running from a checkout without PYTHONPATH=src
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from moghs.config import ConfigError, parse_overrides  # noqa: E402
-from moghs.control import PlannerConfig, planner_preset  # noqa: E402
+from moghs.control import planner_preset  # noqa: E402
+from moghs.control.config import stored_fields, with_new_defaults  # noqa: E402
 from moghs.machine import cpu_model  # noqa: E402
 from moghs.experiments.store import RunStore, current_world_version  # noqa: E402
 
@@ -67,14 +67,13 @@ def planner_json(preset: str, overrides: dict, task: str) -> str:
     """The planner's resolved fields for ``task``, so a rerun notices a preset that changed
     since (a setting of another task's own, such as ``fast``'s spin noise, is not one)."""
     config = planner_preset(preset, overrides).for_task(task)
-    return json.dumps(dataclasses.asdict(config), sort_keys=True)
+    return json.dumps(stored_fields(config), sort_keys=True)
 
 
 def same_planner(recorded: str, now: str) -> bool:
     """Whether a row's planner is ``now``'s; a field added to PlannerConfig since the row
     was written, at its default, is what that moghs planned with."""
-    defaults = json.loads(json.dumps(dataclasses.asdict(PlannerConfig())))
-    return {**defaults, **json.loads(recorded)} == {**defaults, **json.loads(now)}
+    return with_new_defaults(json.loads(recorded)) == with_new_defaults(json.loads(now))
 
 
 def walkers(run: Path, task: str, least: float, n: int) -> tuple[list[tuple], int]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import numbers
 
@@ -238,6 +239,18 @@ def physics_steps_per_evaluation(config: PlannerConfig, horizon: int | None = No
     later = updates_per_episode(config) - 1
     return (config.first_samples * rollout + later * config.samples * rollout
             + config.episode_len * config.interval)
+
+
+def stored_fields(config: PlannerConfig) -> dict:
+    """The fields as JSON stores them (a task's own settings as lists, not tuples), so a
+    planner read back from a file compares equal to the same planner resolved now."""
+    return json.loads(json.dumps(dataclasses.asdict(config)))
+
+
+def with_new_defaults(stored: dict) -> dict:
+    """Stored fields with every field added to PlannerConfig since then at its default:
+    what the moghs that stored them planned with."""
+    return {**stored_fields(PlannerConfig()), **stored}
 
 
 _DEFAULT_KAPPA = PlannerConfig.kappa
