@@ -19,9 +19,19 @@ def test_readme_starts_with_the_two_commands():
     text = README.read_text()
     blocks = re.findall(r"```bash\n(.*?)```", text, flags=re.S)
     assert blocks[0].startswith("scripts/setup.sh && .venv/bin/moghs")
-    assert blocks[1].strip() == "scripts/setup.sh --dev && .venv/bin/python -m pytest -q"
+    assert blocks[1].strip() == "scripts/setup.sh --dev && .venv/bin/python -m pytest -q -n 2"
     ci = (README.parent / ".ci" / "run").read_text()
     assert blocks[1].strip() in ci
+
+
+def test_the_test_command_s_workers_come_with_the_dev_tools():
+    """``-n 2`` is pytest-xdist's option: ``setup.sh --dev`` must install it, or the
+    command stops before any test runs."""
+    import tomllib
+    meta = tomllib.loads((README.parent / "pyproject.toml").read_text())
+    dev = meta["project"]["optional-dependencies"]["dev"]
+    assert any(re.match(r"pytest-xdist\b", d) for d in dev), dev
+    assert "--dist loadfile" in meta["tool"]["pytest"]["ini_options"]["addopts"]
 
 
 def test_python_api_example_runs(tmp_path, monkeypatch):

@@ -1,7 +1,7 @@
 """Kill a real search process with SIGKILL at several points, resume it, and compare.
 
 Shared by the resume tests: a straight run and a killed-and-resumed run of the
-same settings run side by side (two processes, so the two CI cores are both used),
+same settings run side by side (two processes, each on a core of its own when alone),
 and the resumed run's evaluations must equal the straight run's, row for row.
 """
 

@@ -5,10 +5,11 @@ num_samples=4): killed and resumed, the evaluations used to differ from episode 
 on, because a resumed run knew only the design states on evaluated paths and met the
 others by other routes (other node orders, other float sums in the heuristic). The
 default suite checks that cause directly (every state a restored run knows has the
-uninterrupted run's derivation and features) and SIGKILLs batched MOGHS runs with a
-learning thread or forked slots; ``-m slow`` runs the 60-episode repro itself (about
-160 s), ghs, two more seeds of each algorithm and dweights (11 sub-runs, 66 episodes) on
-seed 1 too (nsga2's SIGKILL resume is in test_nsga2.py).
+uninterrupted run's derivation and features), SIGKILLs a batched MOGHS run with a
+learning thread, and replays the first half of each recorded fixture run; ``-m slow``
+runs the 60-episode repro itself (about 160 s), ghs, two more seeds of each algorithm
+and dweights (11 sub-runs, 66 episodes) on seed 1 too, the SIGKILLed forked slots and
+the whole fixture (nsga2's SIGKILL resume is in test_nsga2.py).
 """
 
 from __future__ import annotations
@@ -69,7 +70,11 @@ def test_sigkill_resume_is_exact_for_a_batched_run(tmp_path):
     assert resumed == straight
 
 
-@pytest.mark.parametrize("mode", ["overlap_learning=true", "design_workers=2"])
+# Forked slots' SIGKILL run (77 s of the default suite on 21 December) is slow: their
+# stop-and-resume is checked in-process in tests/search/test_forked.py. The learning
+# thread, which a SIGKILL can stop in the middle of a step, stays in the default suite.
+@pytest.mark.parametrize("mode", ["overlap_learning=true",
+                                  pytest.param("design_workers=2", marks=pytest.mark.slow)])
 def test_sigkill_resume_is_exact_with_overlapped_learning_or_forked_slots(tmp_path, mode):
     """Killed while a learning thread runs beside the next episode, or while forked slots
     design: the resumed run equals the straight one row for row."""
@@ -88,8 +93,9 @@ def test_sigkill_resume_is_exact_on_more_seeds(tmp_path, algo, seed):
            kills=(7, 19, 33, 47, 58))
 
 
-def _fixture_run(name: str) -> list:
-    """One recorded run of the fixture, as its evaluations (in a worker process)."""
+def _fixture_run(name: str, episodes: int | None) -> list:
+    """The first ``episodes`` (None: all) of one recorded run of the fixture, as its
+    evaluations (in a worker process)."""
     data = json.loads(FIXTURE.read_text())
     case = data["runs"][name]
     overrides = {} if name == "random" else dict(data["overrides"])
@@ -97,26 +103,41 @@ def _fixture_run(name: str) -> list:
     algo, evaluator = build(s)
     rec = MemoryRecorder()
     try:
-        run_search(algo, evaluator, rec)
+        run_search(algo, evaluator, rec, stop_after=episodes)
     finally:
         evaluator.close()
     return [[e.episode, e.key, list(e.rules), list(e.seeds), e.outcome.rewards]
             for e in rec.evaluations()]
 
 
-def test_the_episode_loop_reproduces_its_recorded_fixture():
-    """Short mock runs recorded with the loop as it was before the seam change (and before
-    batched episodes): the same seeds must still give the same designs and rewards. The
-    runs are independent, so they run in two spawned processes (a fresh interpreter each,
-    as a search's own process is: nothing of this one's state can make them pass)."""
+def _check_fixture(half: bool) -> None:
+    """The fixture's runs (with ``half``: their first halves, every run still stopping
+    part-way through its ε schedule, and dweights after its first sub-run) in two spawned
+    processes: a fresh interpreter each, as a search's own process is, so nothing of this
+    one's state can make them pass."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
     data = json.loads(FIXTURE.read_text())
     names = list(data["runs"])
+    stops = [data["runs"][n]["settings"]["episodes"] // 2 if half else None for n in names]
     with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
-        for name, got in zip(names, pool.map(_fixture_run, names)):
-            assert got == data["runs"][name]["evaluations"], name
+        for name, stop, got in zip(names, stops, pool.map(_fixture_run, names, stops)):
+            want = [e for e in data["runs"][name]["evaluations"] if stop is None or e[0] < stop]
+            assert len(got) == len(want), name
+            assert got == want, name
+
+
+def test_the_episode_loop_reproduces_the_first_half_of_its_recorded_fixture():
+    """Short mock runs recorded with the loop as it was before the seam change (and before
+    batched episodes): the same seeds must still give the same designs and rewards. The
+    default suite runs the first half of each (57 s of CPU against 137 s for the whole)."""
+    _check_fixture(half=True)
+
+
+@pytest.mark.slow  # 132 s of the default suite's 19 min (21 December); the half above stays
+def test_the_episode_loop_reproduces_its_recorded_fixture():
+    _check_fixture(half=False)
 
 
 @pytest.mark.parametrize("algo", ["moghs", "ghs"])
