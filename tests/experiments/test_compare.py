@@ -442,6 +442,9 @@ def test_interrupted_experiment_resumes_without_repeating_or_losing_work(tmp_pat
     assert partial.incomplete == [f"runs/{plan[1][0]}-s{plan[1][1]}"]
     assert list(partial.missing) == [f"{a}-s{s}" for a, s in plan[2:]]
     assert partial.preliminary and "Preliminary" in table_markdown(partial)
+    missing = ", ".join(f"{a}-s{s}" for a, s in plan[2:])
+    assert (f"**Preliminary**: incomplete runs runs/{plan[1][0]}-s{plan[1][1]}; "
+            f"not started {missing}.") in table_markdown(partial)
 
     # a second interruption, this time before the third run starts (its directory exists, empty)
     def stop_before_third(k, n, algo, seed, done):
@@ -457,6 +460,10 @@ def test_interrupted_experiment_resumes_without_repeating_or_losing_work(tmp_pat
     third = f"runs/{plan[2][0]}-s{plan[2][1]}"
     assert partial.incomplete == [third]
     assert list(partial.missing) == [f"{a}-s{s}" for a, s in plan[3:]]
+    # only what applies is said: no "not started -" once every run has started
+    started = dataclasses.replace(partial, missing=())
+    assert started.preliminary_note == f"incomplete runs {third}"
+    assert f"**Preliminary**: incomplete runs {third}.\n" in table_markdown(started)
     (empty,) = [r for r in partial.runs if r.run == third]
     assert empty.episodes_done == 0 and empty.front_size == 0 and empty.front.shape == (0, 2)
     assert empty.hv == 0.0 and empty.gd == math.inf

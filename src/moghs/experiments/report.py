@@ -345,8 +345,7 @@ def _metrics_html(src: Source) -> str:
         head = "".join(f"<th>{_e(LABELS[c])}</th>" for c in METRIC_NAMES)
         prelim = ""
         if res.preliminary:
-            prelim = (f"<p class='note'>Preliminary: incomplete runs {_e(', '.join(res.incomplete) or '–')}; "
-                      f"not started {_e(', '.join(res.missing) or '–')}.</p>")
+            prelim = f"<p class='note'>Preliminary: {_e(res.preliminary_note)}.</p>"
         per_run = "".join(
             f"<tr><td>{_e(r.run)}</td><td>{r.episodes_done}</td><td>{r.front_size}</td>"
             + "".join(f"<td>{_num(r.metric(c))}</td>" for c in METRIC_NAMES) + "</tr>"

@@ -258,6 +258,17 @@ class MetricsResult:
         return bool(self.incomplete or self.missing)
 
     @property
+    def preliminary_note(self) -> str:
+        """What makes the results preliminary, for every table and report to say alike
+        ("" when nothing does): only the parts that apply, never an empty list."""
+        parts = []
+        if self.incomplete:
+            parts.append("incomplete runs " + ", ".join(self.incomplete))
+        if self.missing:
+            parts.append("not started " + ", ".join(self.missing))
+        return "; ".join(parts)
+
+    @property
     def best(self) -> dict[str, str]:
         """Per metric, the algorithm with the best mean (the first one on ties)."""
         out = {}
@@ -432,8 +443,7 @@ def table_markdown(res: MetricsResult) -> str:
         warn, text = note
         lines += [f"**World version**: {text}" if warn else text, ""]
     if res.preliminary:
-        lines += [f"**Preliminary**: incomplete runs {', '.join(res.incomplete) or '-'}; "
-                  f"not started {', '.join(res.missing) or '-'}.", ""]
+        lines += [f"**Preliminary**: {res.preliminary_note}.", ""]
     cols = METRIC_NAMES
     lines.append("| algorithm | runs | " + " | ".join(LABELS[c] for c in cols) + " | compute / run |")
     lines.append("|---|---|" + "---|" * len(cols) + "---|")
