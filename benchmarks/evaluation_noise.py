@@ -4,7 +4,10 @@ A search scores each design once, with one planner seed; if another seed would s
 very differently, the fronts (and the algorithms' ranking on them) partly measure luck.
 For an experiment written by ``moghs compare`` this takes the union front of its runs
 (the designs no run's design dominates), picks up to ``--designs`` of them spread evenly
-along it (sorted by the first planner task's recorded reward, both ends included), and
+along it (sorted by the first planner task's recorded reward, both ends included); when
+the union front holds fewer, the rest come from the next non-dominated layers of the
+runs' front designs (``moocore.pareto_rank`` over them all), spread the same way, so that
+a strong run that shrinks the union front does not shrink the sample. It then
 evaluates each on the experiment's planner tasks with seeds 0 .. ``--seeds`` - 1, with
 the experiment's planner preset and overrides as this moghs defines them, one thread per
 evaluation. It writes to ``--out`` (default EXP/noise):
@@ -59,9 +62,10 @@ class FrontDesign:
     rewards: dict[str, float]  # as the search recorded them, by task
 
 
-def union_front(exp: Path, tasks: list[str]) -> tuple[list[FrontDesign], set[int], list[dict]]:
-    """The non-dominated designs over all runs' fronts; the runs' world versions; their
-    planner records (None where a run has none)."""
+def front_layers(exp: Path, tasks: list[str]
+                 ) -> tuple[list[list[FrontDesign]], set[int], list[dict]]:
+    """The runs' front designs in non-dominated layers (layer 0: the union front); the runs'
+    world versions; their planner records (None where a run has none)."""
     seen: dict[str, FrontDesign] = {}
     versions, planners = set(), []
     runs = sorted(p.parent for p in (exp / "runs").glob("*/run.sqlite"))
@@ -78,8 +82,20 @@ def union_front(exp: Path, tasks: list[str]) -> tuple[list[FrontDesign], set[int
             store.close()
     designs = list(seen.values())
     points = np.array([[d.rewards[t] for t in tasks] for d in designs], dtype=float)
-    keep = moocore.is_nondominated(points, maximise=True, keep_weakly=True)
-    return [d for d, k in zip(designs, keep) if k], versions, planners
+    rank = moocore.pareto_rank(points, maximise=True)
+    layers = [[d for d, r in zip(designs, rank) if r == k] for k in range(int(rank.max()) + 1)]
+    return [layer for layer in layers if layer], versions, planners
+
+
+def choose(layers: list[list[FrontDesign]], task: str, n: int) -> list[tuple[int, FrontDesign]]:
+    """Up to n designs with their layer: spread along the union front, then, while fewer
+    than n, spread along each next layer in turn."""
+    out: list[tuple[int, FrontDesign]] = []
+    for k, layer in enumerate(layers):
+        if len(out) >= n:
+            break
+        out += [(k, d) for d in spread_along(layer, task, n - len(out))]
+    return out
 
 
 def spread_along(front: list[FrontDesign], task: str, n: int) -> list[FrontDesign]:
@@ -133,8 +149,12 @@ def main() -> None:
                               planner_overrides=spec.get("planner_overrides") or {})
     now_planner = planner_fields(settings)
 
-    front, versions, planners = union_front(exp, tasks)
-    chosen = spread_along(front, planned[0], args.designs)
+    layers, versions, planners = front_layers(exp, tasks)
+    front = layers[0]
+    picked = choose(layers, planned[0], args.designs)
+    chosen = [d for _, d in picked]
+    layer_of = {d.key: k for k, d in picked}
+    from_front = sum(1 for k, _ in picked if k == 0)
     out = args.out or exp / "noise"
     out.mkdir(parents=True, exist_ok=True)
     # Earlier rows are kept, whatever they were measured with (a design that has left the
@@ -149,7 +169,8 @@ def main() -> None:
     jobs = [(d.key, d.rules, t, s, spec.get("grammar", "terrestrial"), planner)
             for d in chosen for t in planned for s in range(args.seeds)
             if (d.key, t, s) not in done]
-    print(f"{exp}: union front of {len(front)} designs; re-evaluating {len(chosen)} on "
+    print(f"{exp}: union front of {len(front)} designs; re-evaluating {len(chosen)} "
+          f"({from_front} of it, {len(chosen) - from_front} of the next layers) on "
           f"{', '.join(planned)} with seeds 0-{args.seeds - 1} ({len(jobs)} evaluations to run, "
           f"{len(chosen) * len(planned) * args.seeds - len(jobs)} reused; preset "
           f"{spec['preset']})", flush=True)
@@ -182,8 +203,13 @@ def main() -> None:
     if any(p != now_planner for p in planners):
         notes.append(f"preset '{spec['preset']}' may have meant another planner when the runs "
                      "were made (some runs record none, or another)")
+    sample = f"{len(chosen)} of the {len(front)} designs of the union front"
+    if from_front < len(chosen):
+        sample = (f"{len(chosen)} designs: the {from_front} of the union front and "
+                  f"{len(chosen) - from_front} of the next non-dominated layers of the runs' "
+                  "front designs (`layer` 1, 2, ...)")
     lines = [f"# Evaluation noise: {exp.name}", "",
-             f"{len(chosen)} of the {len(front)} designs of the union front, spread along "
+             f"{sample}, spread along "
              f"`{planned[0]}`, each re-evaluated with seeds 0-{args.seeds - 1} (preset "
              f"`{spec['preset']}`, overrides {spec.get('planner_overrides') or {}}; world "
              f"version {current_world_version()}). `recorded`: the reward the search saw; "
@@ -191,8 +217,8 @@ def main() -> None:
     if notes:
         lines += ["**Recorded and re-evaluated rewards are not comparable here:** "
                   + "; ".join(notes) + ". The spread over seeds is.", ""]
-    lines += ["| design | task | recorded | mean | std | min | max | range | invalid |",
-              "|---|---|---|---|---|---|---|---|---|"]
+    lines += ["| design | layer | task | recorded | mean | std | min | max | range | invalid |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     summary = {}
     for task in planned:
         stds, ranges = [], []
@@ -207,7 +233,8 @@ def main() -> None:
                          f"{max(rs):.3f}", f"{rg:.3f}"]
             else:
                 cells = [""] * 5
-            lines.append(f"| {d.key} | {task} | {d.rewards[task]:.3f} | " + " | ".join(cells)
+            lines.append(f"| {d.key} | {layer_of[d.key]} | {task} | {d.rewards[task]:.3f} | "
+                         + " | ".join(cells)
                          + f" | {bad} |")
         span = max(d.rewards[task] for d in chosen) - min(d.rewards[task] for d in chosen)
         summary[task] = (statistics.median(stds) if stds else float("nan"),
