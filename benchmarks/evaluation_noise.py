@@ -81,6 +81,8 @@ def front_layers(exp: Path, tasks: list[str]
         finally:
             store.close()
     designs = list(seen.values())
+    if not designs:
+        sys.exit(f"{exp}: its runs have no Pareto front yet (no episode recorded)")
     points = np.array([[d.rewards[t] for t in tasks] for d in designs], dtype=float)
     rank = moocore.pareto_rank(points, maximise=True)
     layers = [[d for d, r in zip(designs, rank) if r == k] for k in range(int(rank.max()) + 1)]
