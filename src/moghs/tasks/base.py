@@ -27,6 +27,7 @@ from moghs.control.mppi import Episode, RewardFn, plan_episode, replay_episode
 from moghs.robot.links import Robot
 from moghs.robot.presim import Presim
 from moghs.sim.motors import MotorConfig
+from moghs.sim.mujoco_log import mujoco_warnings_logged
 from moghs.sim.world import World, build_world
 
 KINDS = ("mpc", "passive", "design")
@@ -106,11 +107,13 @@ class MPCTask(Task):
         planner = planner.for_task(self.name)
         world = self.build_world(robot, presim)
         fn = self.reward_fn(world)
-        if inputs is not None:
-            ep: Episode = replay_episode(world, fn, inputs, planner.interval)
-        else:
-            horizon = planner.horizon_for(self.config.horizon)
-            ep = plan_episode(world, fn, planner, horizon, seed, threads, progress)
+        # the planner's unstable samples make MuJoCo warn; to the log, not the terminal
+        with mujoco_warnings_logged():
+            if inputs is not None:
+                ep: Episode = replay_episode(world, fn, inputs, planner.interval)
+            else:
+                horizon = planner.horizon_for(self.config.horizon)
+                ep = plan_episode(world, fn, planner, horizon, seed, threads, progress)
         return self._finish(ep.result if ep.valid else None, ep.valid, ep.reason, start,
                             ep.physics_steps, ep.inputs)
 
