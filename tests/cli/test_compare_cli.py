@@ -186,3 +186,55 @@ def test_metrics_table_equals_table_md(capsys, experiment):
     code, out, err = run(capsys, "metrics", exp_dir, "--no-plots")
     assert code == 0, err
     assert out == (exp_dir / "table.md").read_text() + "\n"
+
+
+# ------------------------------------------------------------------ --resume adds runs
+
+@pytest.mark.parametrize("extra, flag", [
+    (["--episodes", "5"], "--episodes"), (["--preset", "quick"], "--preset"),
+    (["--set", "opt_iter=2"], "--set"), (["--planner-set", "samples=4"], "--planner-set"),
+    (["--mock"], "--mock"), (["--batch", "2"], "--batch"), (["--workers", "1"], "--workers"),
+    (["--grammar", "terrestrial"], "--grammar")])
+def test_compare_resume_refuses_what_it_would_otherwise_ignore(capsys, in_tmp_dir, experiment,
+                                                                extra, flag):
+    """An experiment's runs were made with its own budget and settings: --resume used to drop
+    --episodes 5 and the rest without a word, which reads as if they had been applied."""
+    exp_dir = experiment[0]
+    spec = (exp_dir / "compare.json").read_text()
+    code, out, err = run(capsys, "compare", "--resume", exp_dir, *extra, "--quiet")
+    assert_one_line_error(code, err, "continues an experiment as it was started", flag,
+                          "only --seeds and --algos")
+    assert (exp_dir / "compare.json").read_text() == spec
+
+
+def test_compare_resume_adds_seeds_and_algorithms_and_keeps_the_runs(capsys, in_tmp_dir):
+    base = ["compare", "--combo", "mock_a,mock_b", "--mock", "--episodes", "2", *TINY, "--quiet"]
+    code, out, err = run(capsys, *base, "--algos", "random,moghs", "--seeds", "1", "--out", "e")
+    assert code == 0, err
+    first = in_tmp_dir / "e" / "runs" / "moghs-s0" / "run.sqlite"
+    stamp = first.stat().st_mtime_ns
+    code, out, err = run(capsys, "compare", "--resume", "e", "--seeds", "2", "--algos",
+                         "random,dweights", "--quiet")
+    assert code == 0, err
+    assert "added algorithms dweights and seeds 1" in err
+    spec = json.loads((in_tmp_dir / "e" / "compare.json").read_text())
+    assert spec["algos"] == ["random", "moghs", "dweights"] and spec["seeds"] == [0, 1]
+    assert spec["episodes"] == 2 and spec["algo_overrides"]["opt_iter"] == "1"  # kept
+    runs = sorted(p.name for p in (in_tmp_dir / "e" / "runs").iterdir())
+    assert runs == ["dweights-s0", "dweights-s1", "moghs-s0", "moghs-s1", "random-s0",
+                    "random-s1"]
+    assert first.stat().st_mtime_ns == stamp  # the finished run was not redone
+    for algo in ("random", "moghs", "dweights"):
+        assert f"| {algo} | 2 |" in out
+    # seeds it has already: nothing to add, nothing rewritten
+    code, out, err = run(capsys, "compare", "--resume", "e", "--seeds", "0,1", "--quiet")
+    assert code == 0, err
+    assert "added" not in err and err.count(": complete") == 6
+
+
+def test_compare_resume_with_an_unknown_algorithm_changes_nothing(capsys, experiment):
+    exp_dir = experiment[0]
+    spec = (exp_dir / "compare.json").read_text()
+    code, out, err = run(capsys, "compare", "--resume", exp_dir, "--algos", "nope", "--quiet")
+    assert_one_line_error(code, err, "unknown algorithm 'nope'")
+    assert (exp_dir / "compare.json").read_text() == spec

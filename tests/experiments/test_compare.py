@@ -226,6 +226,27 @@ def test_create_refuses_an_existing_experiment(finished):
     assert f"moghs compare --resume {exp.root}" in str(info.value)
 
 
+def test_extend_adds_algorithms_and_seeds_after_the_existing_ones(tmp_path):
+    exp = Experiment.create(tmp_path / "e", tiny_spec(algos=["random"], seeds=[0], algo_overrides={}))
+    assert exp.extend(["random"], [0]) == ""  # nothing new: the plan stays
+    assert exp.extend(["moghs", "random", "moghs"], [2, 0, 1]) == "algorithms moghs and seeds 2, 1"
+    assert exp.spec.algos == ["random", "moghs"] and exp.spec.seeds == [0, 2, 1]
+    again = Experiment.open(exp.root)  # written: a later --resume plans the same runs
+    assert again.spec == exp.spec
+    assert again.spec.planned() == [("random", 0), ("moghs", 0), ("random", 2), ("moghs", 2),
+                                    ("random", 1), ("moghs", 1)]
+    assert not list(exp.root.glob("*.tmp"))
+
+
+def test_extend_with_an_unknown_algorithm_leaves_the_plan(tmp_path):
+    exp = Experiment.create(tmp_path / "e", tiny_spec())
+    before = (exp.root / "compare.json").read_text()
+    with pytest.raises(UnknownAlgorithmError):
+        exp.extend(["nope"], [])
+    assert (exp.root / "compare.json").read_text() == before
+    assert exp.spec == Experiment.open(exp.root).spec
+
+
 def test_create_refuses_a_non_empty_directory_or_a_file(tmp_path):
     (tmp_path / "busy").mkdir()
     (tmp_path / "busy" / "notes.txt").write_text("mine")

@@ -18,7 +18,8 @@ def register(sub) -> None:
                     "the same budget (each an ordinary resumable run under OUT/runs/), then each "
                     "run's Pareto front is scored (HV, GD, IGD, IGD+) against the Pareto front of "
                     "the union of all runs, and table.md, table.csv, metrics.json and plots/ are "
-                    "written. Interrupt it at any time and continue with --resume OUT.",
+                    "written. Interrupt it at any time and continue with --resume OUT; "
+                    "--resume OUT with --seeds or --algos adds runs to it.",
         add_help=False)
     add_registry_help(p)
     combo_text = "a registered combo, or tasks separated by commas (e.g. flat,gap)"
@@ -27,19 +28,24 @@ def register(sub) -> None:
     combo.registry_help = lambda: combos_help(combo_text)
     algos_text = ("algorithms (default moghs,dweights,random); one that does not fit the "
                   "combination, or that its protocol leaves out, is skipped with the reason")
-    algos = p.add_argument("--algos", default="moghs,dweights,random", metavar="A,B",
-                           help=algos_text)
+    # the defaults are None so that --resume can tell an option given from one left out
+    algos = p.add_argument("--algos", default=None, metavar="A,B",
+                           help=algos_text + "; with --resume: algorithms to add")
     algos.registry_help = lambda: algorithms_help(algos_text)
-    p.add_argument("--seeds", default="3", metavar="N|S,S",
-                   help="a count N (seeds 0..N-1, default 3) or a list of seeds")
-    p.add_argument("--episodes", type=int, default=2000, help="budget per run (default 2000)")
-    p.add_argument("--preset", default="paper", help="planner preset: paper (default, the original's MPPI), fast (1/8 of its physics), quick (demos) or tiny (smoke tests)")
-    p.add_argument("--workers", type=int, default=0,
+    p.add_argument("--seeds", default=None, metavar="N|S,S",
+                   help="a count N (seeds 0..N-1, default 3) or a list of seeds; with --resume: "
+                        "seeds to add")
+    p.add_argument("--episodes", type=int, default=None, help="budget per run (default 2000)")
+    p.add_argument("--preset", default=None, help="planner preset: paper (default, the original's MPPI), fast (1/8 of its physics), quick (demos) or tiny (smoke tests)")
+    p.add_argument("--workers", type=int, default=None,
                    help="cores for each run's evaluations (default: all)")
     p.add_argument("--out", metavar="DIR", help="experiment directory (default exp/COMBO)")
-    p.add_argument("--resume", metavar="DIR", help="continue the experiment in DIR")
+    p.add_argument("--resume", metavar="DIR",
+                   help="continue the experiment in DIR as it was started; with --seeds or "
+                        "--algos, add those runs to it (nothing else can change)")
     add_setting_options(p, "algorithm setting for every algorithm that has it, e.g. --set opt_iter=5")
-    add_batch_option(p, "; an algorithm that takes no batch is skipped with the reason")
+    add_batch_option(p, "; an algorithm that takes no batch is skipped with the reason",
+                     default=None)
     add_executor_options(p, "; on a cluster every run goes at once, from this process")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     add_grammar_option(p)
@@ -74,6 +80,23 @@ def _seeds(text: str) -> list[int]:
     return parts
 
 
+def _algos(text: str) -> list[str]:
+    return [a.strip() for a in text.split(",") if a.strip()]
+
+
+def _given(value, default):
+    """An option's value, or its default where it was left out (None: not given)."""
+    return default if value is None else value
+
+
+def _fixed_options(args) -> list[tuple[str, bool]]:
+    """(flag, whether given) of every option that makes an experiment and cannot change."""
+    return [("--episodes", args.episodes is not None), ("--preset", args.preset is not None),
+            ("--workers", args.workers is not None), ("--set", args.overrides is not None),
+            ("--planner-set", args.planner_overrides is not None), ("--mock", args.mock),
+            ("--batch", args.batch is not None), ("--grammar", args.grammar is not None)]
+
+
 def _experiment(args):
     from moghs.config import ConfigError
     from moghs.experiments.combos import UnknownComboError, resolve_combo
@@ -85,20 +108,33 @@ def _experiment(args):
             if args.combo or args.out:
                 raise UserError("--resume DIR continues an experiment as it was started; "
                                 "leave out --combo and --out")
-            return Experiment.open(args.resume), True
+            fixed = [flag for flag, given in _fixed_options(args) if given]
+            if fixed:  # refused, not ignored: the runs were made with the experiment's values
+                raise UserError(f"--resume DIR continues an experiment as it was started, so "
+                                f"{', '.join(fixed)} cannot be given (only --seeds and --algos, "
+                                f"which add runs); start another experiment with --out")
+            exp = Experiment.open(args.resume)
+            if args.algos is not None or args.seeds is not None:
+                added = exp.extend(_algos(args.algos) if args.algos is not None else [],
+                                   _seeds(args.seeds) if args.seeds is not None else [])
+                if added:
+                    print(f"{exp.root}: added {added}", file=sys.stderr)
+            return exp, True
         if not args.combo:
             raise UserError("give --combo NAME (or --resume DIR)")
         from moghs.config import parse_overrides
         combo = resolve_combo(args.combo, known_tasks=not args.mock)
         name = combo.name
         spec = CompareSpec(combo=name, tasks=list(combo.tasks),
-                           algos=[a.strip() for a in args.algos.split(",") if a.strip()],
-                           seeds=_seeds(args.seeds), episodes=args.episodes, preset=args.preset,
-                           workers=args.workers, grammar=args.grammar or "terrestrial",
+                           algos=_algos(_given(args.algos, "moghs,dweights,random")),
+                           seeds=_seeds(_given(args.seeds, "3")),
+                           episodes=_given(args.episodes, 2000),
+                           preset=_given(args.preset, "paper"),
+                           workers=_given(args.workers, 0), grammar=args.grammar or "terrestrial",
                            planner_overrides=parse_overrides(args.planner_overrides),
                            algo_overrides=parse_overrides(args.overrides),
                            evaluator="mock" if args.mock else "tasks",
-                           batch=parse_batch(args.batch))
+                           batch=parse_batch(_given(args.batch, "1")))
         return Experiment.create(Path(args.out or Path("exp") / name), spec), False
     except (ConfigError, UnknownComboError, UnknownAlgorithmError, UnknownTaskError,
             ExperimentError) as exc:

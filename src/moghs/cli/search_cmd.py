@@ -72,9 +72,10 @@ BATCH_HELP = ("designs per episode (default 1): proposed together, evaluated tog
               "is then EPISODES x B evaluations")
 
 
-def add_batch_option(p, more: str = "") -> None:
+def add_batch_option(p, more: str = "", default: str | None = "1") -> None:
     # read as text, so that a bad value is a one-line moghs error, not argparse's usage block
-    p.add_argument("--batch", default="1", metavar="B", help=BATCH_HELP + more)
+    # (default None: the command tells "not given" from 1, see compare --resume)
+    p.add_argument("--batch", default=default, metavar="B", help=BATCH_HELP + more)
 
 
 def parse_batch(text: str) -> int:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 from pathlib import Path
 from typing import Callable
 
@@ -143,6 +144,32 @@ class Experiment:
         except (json.JSONDecodeError, TypeError) as exc:
             raise ExperimentError(f"{path} is not readable by this version of moghs ({exc})") from None
         return cls(root, spec)
+
+    def extend(self, algos: list[str], seeds: list[int]) -> str:
+        """Add algorithms and seeds to the plan (``moghs compare --resume DIR --seeds/--algos``);
+        what was added, in words ("" when nothing is new).
+
+        A third seed, or a baseline run later, is the common growth of an experiment. Nothing
+        is removed or changed: the runs so far keep their settings and their results, the new
+        (algorithm, seed) runs join them with the same settings, and the reference front of
+        the metrics becomes the union of all of them. compare.json is replaced atomically, so
+        an interrupted write leaves the old plan.
+        """
+        new_algos = [a for a in dict.fromkeys(algos) if a not in self.spec.algos]
+        new_seeds = [s for s in dict.fromkeys(seeds) if s not in self.spec.seeds]
+        if not new_algos and not new_seeds:
+            return ""
+        spec = dataclasses.replace(self.spec, algos=[*self.spec.algos, *new_algos],
+                                   seeds=[*self.spec.seeds, *new_seeds])
+        spec.validate()
+        path = self.root / SPEC_NAME
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(dataclasses.asdict(spec), indent=2) + "\n")
+        os.replace(tmp, path)
+        self.spec = spec
+        parts = ([f"algorithms {', '.join(new_algos)}"] if new_algos else []) + \
+            ([f"seeds {', '.join(map(str, new_seeds))}"] if new_seeds else [])
+        return " and ".join(parts)
 
     def run_dir(self, algo: str, seed: int) -> Path:
         return self.root / "runs" / f"{algo}-s{seed}"
