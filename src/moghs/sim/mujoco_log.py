@@ -4,8 +4,8 @@ A sampling planner drives some of its samples into unstable states (a coarse mod
 noise on the controls), and MuJoCo's default handler prints "Nan, Inf or huge value in
 QACC ... The simulation is unstable" for each such rollout, from every worker process, over
 the progress bar, and appends it to ``MUJOCO_LOG.TXT`` in whatever directory the user runs
-moghs from: a 60-episode B = 8 demo-like search printed 11 of them. The messages tell a user nothing to
-act on. A sample that blows up only loses the planner's vote (its clock stops, see
+moghs from: a 60-episode B = 8 demo-like search printed 11 of them. The messages tell a user
+nothing to act on. A sample that blows up only loses the planner's vote (its clock stops, see
 :func:`moghs.control.simulation.stalled`), and the simulation whose rewards are reported is
 checked through ``MjData.warning``, whose counters MuJoCo keeps whatever the handler does
 (:func:`moghs.control.simulation.blow_up_reason`). So while moghs evaluates, they go to the
