@@ -114,11 +114,10 @@ def _experiment(args):
                                 f"{', '.join(fixed)} cannot be given (only --seeds and --algos, "
                                 f"which add runs); start another experiment with --out")
             exp = Experiment.open(args.resume)
-            if args.algos is not None or args.seeds is not None:
-                added = exp.extend(_algos(args.algos) if args.algos is not None else [],
-                                   _seeds(args.seeds) if args.seeds is not None else [])
-                if added:
-                    print(f"{exp.root}: added {added}", file=sys.stderr)
+            added = exp.extend(_algos(_given(args.algos, "")),
+                               [] if args.seeds is None else _seeds(args.seeds))
+            if added:
+                print(f"{exp.root}: added {added}", file=sys.stderr)
             return exp, True
         if not args.combo:
             raise UserError("give --combo NAME (or --resume DIR)")

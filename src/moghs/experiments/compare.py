@@ -130,8 +130,9 @@ class Experiment:
             raise ExperimentError(f"{root} exists and is not an empty directory; choose another --out")
         spec.validate()
         root.mkdir(parents=True, exist_ok=True)
-        (root / SPEC_NAME).write_text(json.dumps(dataclasses.asdict(spec), indent=2) + "\n")
-        return cls(root, spec)
+        exp = cls(root, spec)
+        exp._write_spec()
+        return exp
 
     @classmethod
     def open(cls, root: str | Path) -> "Experiment":
@@ -152,8 +153,7 @@ class Experiment:
         A third seed, or a baseline run later, is the common growth of an experiment. Nothing
         is removed or changed: the runs so far keep their settings and their results, the new
         (algorithm, seed) runs join them with the same settings, and the reference front of
-        the metrics becomes the union of all of them. compare.json is replaced atomically, so
-        an interrupted write leaves the old plan.
+        the metrics becomes the union of all of them.
         """
         new_algos = [a for a in dict.fromkeys(algos) if a not in self.spec.algos]
         new_seeds = [s for s in dict.fromkeys(seeds) if s not in self.spec.seeds]
@@ -162,14 +162,18 @@ class Experiment:
         spec = dataclasses.replace(self.spec, algos=[*self.spec.algos, *new_algos],
                                    seeds=[*self.spec.seeds, *new_seeds])
         spec.validate()
-        path = self.root / SPEC_NAME
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(dataclasses.asdict(spec), indent=2) + "\n")
-        os.replace(tmp, path)
         self.spec = spec
+        self._write_spec()
         parts = ([f"algorithms {', '.join(new_algos)}"] if new_algos else []) + \
             ([f"seeds {', '.join(map(str, new_seeds))}"] if new_seeds else [])
         return " and ".join(parts)
+
+    def _write_spec(self) -> None:
+        """compare.json, replaced atomically: an interrupted write leaves the plan before it."""
+        path = self.root / SPEC_NAME
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(dataclasses.asdict(self.spec), indent=2) + "\n")
+        os.replace(tmp, path)
 
     def run_dir(self, algo: str, seed: int) -> Path:
         return self.root / "runs" / f"{algo}-s{seed}"
