@@ -11,12 +11,22 @@ the first left, closer to a running search whose caches are warm). Nothing is ev
 and nothing is written to the run.
 
     python benchmarks/design_workers.py RUN [--workers 0,1,2] [--passes 2] [--slots N]
-                                            [--per-slot]
+                                            [--per-slot] [--cores C]
 
-``--slots N`` designs only the first N slots of the batch (a quicker look);
-``--per-slot`` (W = 0 only) prints, for each slot of the first pass, its seconds, the states
-its rollouts scored and the rollouts that failed and restarted (a self-colliding design, no
-action left), which is what a slot's time goes to late in a long search.
+``--slots N`` designs N slots instead of the run's B (fewer for a quicker look, or more: a
+forked slot's work does not depend on B, since every slot starts from the episode's state);
+``--per-slot`` prints, for each slot of the first pass, its seconds: with W = 0 also the
+states its rollouts scored and the rollouts that failed and restarted (a self-colliding
+design, no action left), which is what a slot's time goes to late in a long search; with
+W >= 1 the seconds each forked child computed, timed in the child.
+
+``--cores C`` (with W >= 1) projects each pass's design phase onto a driver with C cores
+running C forked slots at once, from what was measured here: the slots' own seconds,
+scheduled longest first onto C cores (so a driver with C >= B waits for its longest slot),
+plus everything this pass spent outside the children's work (forking, sending the
+results back, merging them in slot order, and the further rounds on the merged state
+when a slot's candidates were all taken), all counted as serial. Use W = 1 for it: the
+children then run one at a time, each on a core of its own, as they would on C cores.
 
 Forked slots are a different search from W = 0 (each slot starts from the episode's state),
 so the designs differ; between two W >= 1 they are the same (tests/search/test_forked.py).
@@ -64,6 +74,49 @@ def _watch_slots(algo) -> list[dict]:
     return slots
 
 
+def _watch_forked() -> dict:
+    """The seconds each forked slot computed (timed in its child), and the seconds the
+    forked phase took in the parent, per pass (appended by each ``propose_batch``)."""
+    import moghs.search.algorithms.moghs as moghs_module
+    forked_map = moghs_module.forked_map
+    seen: dict = {"slots": [], "forked": []}
+
+    def timed_map(fn, items, workers):
+        def timed(item):  # runs in the child
+            start = time.perf_counter()
+            out = fn(item)
+            return out, time.perf_counter() - start
+        start = time.perf_counter()
+        pairs = forked_map(timed, items, workers)
+        seen["forked"].append(time.perf_counter() - start)
+        seen["slots"].append([seconds for _, seconds in pairs])
+        return [out for out, _ in pairs]
+
+    moghs_module.forked_map = timed_map
+    return seen
+
+
+def makespan(seconds: list[float], cores: int) -> float:
+    """The wall time of jobs of these lengths on ``cores`` cores, longest first, each to
+    the core that frees first (at most 4/3 of the best schedule; exact for cores >= jobs)."""
+    free = [0.0] * max(1, min(cores, len(seconds)))
+    for s in sorted(seconds, reverse=True):
+        i = free.index(min(free))
+        free[i] += s
+    return max(free)
+
+
+def project(r: dict, cores: int) -> list[dict]:
+    """Per pass: the design phase on a driver with ``cores`` cores (module docstring)."""
+    out = []
+    for total, forked, slots in zip(r["seconds"], r["forked"], r["forked_slots"]):
+        outside = total - sum(slots)  # forks, results, merges, further rounds: all serial
+        out.append(dict(total=total, work=sum(slots), longest=max(slots),
+                        outside=outside, projected=makespan(slots, cores) + outside,
+                        merge=total - forked))
+    return out
+
+
 def one(run: Path, workers: int, passes: int, slots: int | None = None,
         per_slot: bool = False) -> dict:
     """Restore ``run`` and time ``passes`` design phases with ``workers`` (this process)."""
@@ -91,6 +144,7 @@ def one(run: Path, workers: int, passes: int, slots: int | None = None,
     algo.config = dataclasses.replace(algo.config, design_workers=workers,
                                       batch=slots or algo.config.batch)
     watched = _watch_slots(algo) if per_slot and workers == 0 else None
+    forked = _watch_forked() if workers >= 1 else None
     seconds = []
     try:
         with torch_threads(1):
@@ -103,7 +157,9 @@ def one(run: Path, workers: int, passes: int, slots: int | None = None,
         heap.release()
     return dict(workers=workers, episode=episode, batch=algo.config.batch, restored=restored,
                 seconds=seconds, states=len(algo.dag.nodes),
-                slots=None if watched is None else watched[:algo.config.batch])
+                slots=None if watched is None else watched[:algo.config.batch],
+                forked=None if forked is None else forked["forked"],
+                forked_slots=None if forked is None else forked["slots"])
 
 
 def main(argv=None) -> int:
@@ -114,12 +170,18 @@ def main(argv=None) -> int:
     p.add_argument("--slots", type=int, default=None,
                    help="design only the first N slots of the batch (default: all)")
     p.add_argument("--per-slot", action="store_true",
-                   help="with W = 0: each slot's seconds, scored states and restarts")
+                   help="each slot's seconds (W = 0: with its scored states and restarts; "
+                        "W >= 1: as its forked child computed it)")
+    p.add_argument("--cores", type=int, default=None,
+                   help="with W >= 1: project each pass's design phase onto a driver with C "
+                        "cores (use W = 1)")
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     counts = [int(w) for w in args.workers.split(",") if w]
     if args.slots is not None and args.slots < 2:
         p.error("--slots must be at least 2 (a batch)")
+    if args.cores is not None and (args.cores < 1 or not any(counts)):
+        p.error("--cores needs C >= 1 and a W >= 1 in --workers")
     if args.child:
         print(json.dumps(one(args.run, counts[0], args.passes, args.slots, args.per_slot)))
         return 0
@@ -149,6 +211,15 @@ def main(argv=None) -> int:
             restarts = ", ".join(f"{k} {v}" for k, v in sorted(slot["restarts"].items()))
             print(f"      slot {i:>3}: {slot['seconds']:>7.2f} s, {slot['scored']:>7} states "
                   f"scored, restarts: {restarts or 'none'}")
+        if args.per_slot and r.get("forked_slots"):
+            print("      forked slots of pass 0 (s): "
+                  + " ".join(f"{s:.1f}" for s in r["forked_slots"][0]))
+        if args.cores and r.get("forked_slots"):
+            for i, q in enumerate(project(r, args.cores)):
+                print(f"      pass {i} on {args.cores} cores: {q['projected']:.1f} s = slots "
+                      f"scheduled {q['projected'] - q['outside']:.1f} s (longest {q['longest']:.1f} "
+                      f"s; {q['work']:.1f} s of slot work) + outside the slots {q['outside']:.1f} "
+                      f"s (of which merging and further rounds {q['merge']:.1f} s)")
     return 0
 
 

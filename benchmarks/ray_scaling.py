@@ -42,10 +42,19 @@ learning seconds per episode that a real batched run recorded (medians over its 
 design-height, the same MOGHS, one core each with another search on the other core), and
 projects with B such design slots per episode.
 
+A third table (``--forked-from RUN``, a batched MOGHS run with a checkpoint: an unfinished
+one) projects the same long search with its design phase forked on the driver's 64 cores
+(MOGHS ``design_workers``): benchmarks/design_workers.py restores RUN, designs its next
+episode's 64 slots (``--forked-passes`` times, default 2; the last, whose caches are warm,
+is used) forked one at a time, each timed in its child, and a 64-core driver then takes the
+longest slot plus everything the pass spent outside the slots' work (forks, results, the
+merge in slot order, further rounds), counted as serial. Learning is the run's recorded
+median, as in the second table. This takes minutes: 64 late slots one after another.
+
     python benchmarks/ray_scaling.py [--cpus 4,16,64] [--sleep 2] [--episodes 3]
                                      [--presets paper,fast,quick,tiny] [--no-projection]
                                      [--design-from RUN] [--design-workers W]
-                                     [--overlap-learning]
+                                     [--overlap-learning] [--forked-from RUN]
 
 ``--design-workers W`` runs (1) with MOGHS's forked slots (``design_workers = W``; see
 benchmarks/design_workers.py for what they save in a long search), ``--overlap-learning``
@@ -239,7 +248,14 @@ def main(argv=None) -> int:
     p.add_argument("--design-from", type=Path, default=REAL_RUN,
                    help="a batched run whose recorded design and learning seconds give the "
                         f"second projection (default {REAL_RUN}, where it exists)")
+    p.add_argument("--forked-from", type=Path, default=None,
+                   help="a batched moghs run with a checkpoint: a third projection with its next "
+                        "episode's 64 slots forked on the driver's 64 cores (minutes)")
+    p.add_argument("--forked-passes", type=int, default=2,
+                   help="design phases timed for --forked-from; the last is used (default 2)")
     args = p.parse_args(argv)
+    if args.forked_passes < 1:
+        p.error("--forked-passes must be at least 1")
     from moghs.control.config import PRESETS
     ray = import_ray()
     cpus = [int(c) for c in args.cpus.split(",") if c]
@@ -297,19 +313,63 @@ def main(argv=None) -> int:
     except RunError as exc:
         print(f"(no second projection: {exc})")
         return 0
+    second_projection(args, timings, b, episodes, ray_part, slot, learn, run_b, run_episodes)
+    if args.forked_from is not None:
+        forked_projection(args, timings, b, episodes, ray_part, learn)
+    return 0
+
+
+def forked_design(run: Path, slots: int, passes: int, cores: int) -> tuple[dict, list[dict]]:
+    """benchmarks/design_workers.py's measurement of ``run``'s next design phase, forked
+    one slot at a time, and its projection onto ``cores`` cores, per pass."""
+    import json
+    import subprocess
+    here = Path(__file__).resolve().parent
+    out = subprocess.run([sys.executable, str(here / "design_workers.py"), str(run), "--workers",
+                          "1", "--passes", str(passes), "--slots", str(slots), "--child"],
+                         capture_output=True, text=True)
+    if out.returncode != 0:  # the child's own last line says why
+        raise SystemExit((out.stderr.strip().splitlines() or ["design_workers.py failed"])[-1])
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    sys.path.insert(0, str(here))
+    from design_workers import project
+    return r, project(r, cores)
+
+
+def forked_projection(args, timings, b, episodes, ray_part, learn) -> None:
+    cores = 64
+    r, passes = forked_design(args.forked_from, b, args.forked_passes, cores)
+    q = passes[-1]
+    print()
+    print(f"projection with forked design on the driver's {cores} cores: {args.forked_from} "
+          f"restored at episode {r['episode']} ({r['states']} DAG states); its next {b} slots "
+          f"forked one at a time took " + ", ".join(f"{p['work']:.0f} s" for p in passes)
+          + f" of slot work per pass (longest slot {q['longest']:.1f} s) and {q['outside']:.1f} s "
+          f"outside them; on {cores} cores the last pass is {q['projected']:.1f} s; per "
+          f"episode: one evaluation + Ray's part {ray_part:.2f} s + design {q['projected']:.1f} s "
+          f"+ learning {learn:.2f} s (recorded)")
+    driver_table(timings, episodes, ray_part, q["projected"] + learn)
+
+
+def second_projection(args, timings, b, episodes, ray_part, slot, learn, run_b,
+                      run_episodes) -> None:
     design = slot * b
     print()
     print(f"projection with a long search's driver: {args.design_from} (B = {run_b}, "
           f"{run_episodes} episodes) recorded (medians) {slot:.2f} s of design per "
           f"slot and {learn:.2f} s of learning per episode; per episode: one evaluation + Ray's part "
           f"{ray_part:.2f} s + {b} design slots {design:.1f} s + learning {learn:.2f} s")
+    driver_table(timings, episodes, ray_part, design + learn)
+
+
+def driver_table(timings, episodes, ray_part, driver) -> None:
+    """Per preset: an episode is one evaluation + Ray's part + the driver's seconds."""
     print(f"{'preset':>8} {'eval s':>8} {'episode s':>10} {f'{PAPER_EPISODES} evals':>12} "
           f"{'driver share':>13} {'paper':>6}")
     for name, (seconds, _) in timings.items():
-        episode = seconds + ray_part + design + learn
+        episode = seconds + ray_part + driver
         print(f"{name:>8} {seconds:>8.2f} {episode:>10.2f} {episodes * episode / 3600:>10.3f} h "
-              f"{(design + learn) / episode:>12.1%} {PAPER_HOURS:>5.0f} h")
-    return 0
+              f"{driver / episode:>12.1%} {PAPER_HOURS:>5.0f} h")
 
 
 if __name__ == "__main__":
