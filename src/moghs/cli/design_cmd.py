@@ -41,6 +41,19 @@ def limited_rules(args) -> tuple[list[int], dict[str, int]]:
     return parse_rule_sequence(args.rules, max_rules=limits["max_rules"]), limits
 
 
+def complete_design(args, rules: list[int], limits: dict[str, int], verb: str):
+    """(robot, presimulation) of the design --rules gives: commands that build a robot from
+    it refuse an incomplete design in one line, naming the rules still applicable."""
+    from moghs.robot import build_normalized_robot, presimulate
+    grammar = load_grammar_arg(args)
+    g = grammar.derive(rules, **limits)
+    if not g.is_terminal:
+        raise UserError(f"the design is not complete: rules still applicable: "
+                        f"{grammar.applicable(g)}; only complete designs can be {verb}")
+    robot = build_normalized_robot(g)
+    return robot, presimulate(robot)
+
+
 def register(sub) -> None:
     p = sub.add_parser("design", help="derive a design from a rule sequence")
     dsub = p.add_subparsers(dest="design_command", metavar="ACTION")
@@ -100,15 +113,9 @@ def run_inspect(args) -> int:
 
 
 def run_export(args) -> int:
-    from moghs.robot import build_normalized_robot, export_mjcf, presimulate
+    from moghs.robot import export_mjcf
     rules, limits = limited_rules(args)
-    grammar = load_grammar_arg(args)
-    g = grammar.derive(rules, **limits)
-    if not g.is_terminal:
-        raise UserError(f"the design is not complete: rules still applicable: "
-                        f"{grammar.applicable(g)}; only complete designs can be exported")
-    robot = build_normalized_robot(g)
-    pre = presimulate(robot)
+    robot, pre = complete_design(args, rules, limits, "exported")
     try:
         path = export_mjcf(robot, args.output, spawn=pre.spawn, z_up=not args.y_up)
     except OSError as exc:

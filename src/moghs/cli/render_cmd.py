@@ -5,8 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import UserError, add_grammar_option, add_rules_option, load_grammar_arg
-from .design_cmd import add_size_options, limited_rules
+from .common import UserError, add_grammar_option, add_rules_option
+from .design_cmd import add_size_options, complete_design, limited_rules
 
 DEFAULT_STILL = "design.png"
 MAX_SIZE = 4096  # pixels per side
@@ -119,7 +119,6 @@ def run_render(args) -> int:
     from moghs.config import ConfigError, check_seed
     from moghs.control.config import planner_preset
     from moghs.control.trajectory import replay_states
-    from moghs.robot import build_normalized_robot, presimulate
     from moghs.sim.render import (RenderError, gl_backend, render_frames, render_still,
                                   write_video)
     from moghs.sim.world import build_world
@@ -143,13 +142,7 @@ def run_render(args) -> int:
 
     saved = open_inputs(args.inputs) if args.inputs is not None else None  # before the work
 
-    grammar = load_grammar_arg(args)
-    graph = grammar.derive(rules, **limits)
-    if not graph.is_terminal:
-        raise UserError(f"the design is not complete: rules still applicable: "
-                        f"{grammar.applicable(graph)}; only complete designs can be rendered")
-    robot = build_normalized_robot(graph)
-    pre = presimulate(robot)
+    robot, pre = complete_design(args, rules, limits, "rendered")
     if pre.self_collision:
         pairs = ", ".join(f"{a}-{b}" for a, b in pre.colliding_links)
         print(f"moghs: warning: the design self-collides (links {pairs})", file=sys.stderr)
