@@ -467,6 +467,20 @@ def test_interrupted_experiment_resumes_without_repeating_or_losing_work(tmp_pat
     assert (f"**Preliminary**: incomplete runs runs/{plan[1][0]}-s{plan[1][1]}; "
             f"not started {missing}.") in table_markdown(partial)
 
+    # complete_only (moghs metrics --complete-only): the run still going is set aside and named,
+    # and moves neither a mean nor the reference front: the one complete run is then its own R
+    going = f"{plan[1][0]}-s{plan[1][1]}"
+    done = compute_metrics(exp, complete_only=True)
+    assert [r.run for r in done.runs] == [f"runs/{plan[0][0]}-s{plan[0][1]}"]
+    assert done.left_out == (going,) and done.incomplete == []
+    assert list(done.missing) == [f"{a}-s{s}" for a, s in plan[2:]]
+    assert done.runs[0].gd == 0.0 and done.runs[0].igd == 0.0
+    assert partial.left_out == () and "left out" not in table_markdown(partial)
+    assert (f"**Preliminary**: unfinished runs left out {going}; not started {missing}."
+            in table_markdown(done))
+    assert MetricsResult.from_json(done.to_json()).left_out == (going,)
+    assert "left_out" not in partial.to_json()  # other files keep their layout
+
     # a second interruption, this time before the third run starts (its directory exists, empty)
     def stop_before_third(k, n, algo, seed, done):
         if k == 2:
@@ -667,3 +681,20 @@ def test_equal_budget_cut_uses_only_the_first_k_episodes(finished):
     assert f"{k} episodes per run (each run cut at this budget)" in (exp.root / f"upto-{k}" / "table.md").read_text()
     with pytest.raises(ExperimentError):
         compute_metrics(exp, upto=exp.spec.episodes + 1)
+
+
+def test_complete_only_with_no_complete_run_says_so(tmp_path):
+    exp = Experiment.create(tmp_path / "exp", tiny_spec())
+
+    def stop_in_first_run(k, n, algo, seed, done):
+        def progress(p):
+            if p.episode == 2:
+                raise KeyboardInterrupt
+        return progress
+
+    with pytest.raises(KeyboardInterrupt):
+        exp.run(stop_in_first_run)
+    algo, seed = exp.spec.planned()[0]
+    with pytest.raises(ExperimentError, match=f"no run is complete yet \\({algo}-s{seed} still going\\)"):
+        compute_metrics(exp, complete_only=True)
+    assert len(compute_metrics(exp).runs) == 1  # without it the partial run is counted

@@ -63,6 +63,9 @@ def register(sub) -> None:
     m.add_argument("--upto", type=int, metavar="K",
                    help="compare every run as it stood after K episodes (equal budgets for an "
                         "unfinished experiment); written to DIR/upto-K/")
+    m.add_argument("--complete-only", action="store_true",
+                   help="leave out the runs that have not finished (with --upto: that have not "
+                        "reached K episodes); the table names them")
     m.set_defaults(func=run_metrics_cmd)
 
 
@@ -209,7 +212,7 @@ def run_metrics_cmd(args) -> int:
     from moghs.experiments.store import RunError
     try:
         exp = Experiment.open(args.experiment)
-        res = compute_metrics(exp, upto=args.upto)
+        res = compute_metrics(exp, upto=args.upto, complete_only=args.complete_only)
     except (ExperimentError, RunError) as exc:
         raise UserError(str(exc)) from None
     write_results(exp, res, plots=not args.no_plots)

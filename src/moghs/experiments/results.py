@@ -224,7 +224,8 @@ class MetricsResult:
 
     ``upto`` is set for an equal-budget cut (every run as it stood after that
     many episodes; ``episodes`` is then the cut). ``missing`` lists planned runs
-    that have not started; ``incomplete`` (derived) those short of the budget.
+    that have not started; ``incomplete`` (derived) those short of the budget;
+    ``left_out`` the unfinished runs that a ``complete_only`` computation set aside.
     ``current_world_version`` is the world version of the moghs that computed
     the metrics; each run has its own (``RunMetrics.world_version``).
     """
@@ -244,6 +245,7 @@ class MetricsResult:
     hv_curves: dict[str, dict[int, np.ndarray]]  # algorithm -> seed -> HV after each evaluation
     evaluator: str = "tasks"
     current_world_version: int = UNRECORDED_WORLD_VERSION
+    left_out: tuple[str, ...] = ()
 
     @property
     def m(self) -> int:
@@ -255,7 +257,7 @@ class MetricsResult:
 
     @property
     def preliminary(self) -> bool:
-        return bool(self.incomplete or self.missing)
+        return bool(self.incomplete or self.missing or self.left_out)
 
     @property
     def preliminary_note(self) -> str:
@@ -264,6 +266,8 @@ class MetricsResult:
         parts = []
         if self.incomplete:
             parts.append("incomplete runs " + ", ".join(self.incomplete))
+        if self.left_out:
+            parts.append("unfinished runs left out " + ", ".join(self.left_out))
         if self.missing:
             parts.append("not started " + ", ".join(self.missing))
         return "; ".join(parts)
@@ -330,6 +334,8 @@ class MetricsResult:
                 "best": self.best, "incomplete": self.incomplete, "missing": list(self.missing),
                 "hv_curves": {a: {str(seed): c.tolist() for seed, c in per.items()}
                               for a, per in self.hv_curves.items()}}
+        if self.left_out:  # only then, so that other files keep the layout they were made with
+            out["left_out"] = list(self.left_out)
         return json_safe(out)
 
     @classmethod
@@ -353,7 +359,8 @@ class MetricsResult:
                            for a, per in data["hv_curves"].items()},
                 evaluator=evaluator,
                 current_world_version=int(data.get("current_world_version",
-                                                   UNRECORDED_WORLD_VERSION)))
+                                                   UNRECORDED_WORLD_VERSION)),
+                left_out=tuple(str(r) for r in data.get("left_out", ())))
         except (KeyError, TypeError, ValueError) as exc:
             raise MetricsFileError(f"not a metrics.json of this version of moghs "
                                    f"({type(exc).__name__}: {exc})") from None
@@ -371,12 +378,15 @@ class MetricsResult:
             raise MetricsFileError(f"{path}: {exc}") from None
 
 
-def compute_metrics(exp: "Experiment", upto: int | None = None) -> MetricsResult:
+def compute_metrics(exp: "Experiment", upto: int | None = None,
+                    complete_only: bool = False) -> MetricsResult:
     """Per-run and per-algorithm metrics against the union reference front, and HV curves.
 
     ``upto = k`` compares every run as it stood after k episodes (an equal
     budget for an unfinished experiment); the reference front is then that
-    of the truncated runs.
+    of the truncated runs. ``complete_only`` sets aside the runs short of the
+    budget (or of the cut), so that a run still going neither pulls a mean nor
+    moves the reference front; the result names them.
     """
     from .compare import ExperimentError
     from .runs import hypervolume_after_each
@@ -389,6 +399,13 @@ def compute_metrics(exp: "Experiment", upto: int | None = None) -> MetricsResult
         summaries = [(a, s, summ.truncated(upto)) for a, s, summ in summaries]
     if not summaries:
         raise ExperimentError(f"{exp.root}: no run has started yet")
+    left_out: list[str] = []
+    if complete_only:
+        left_out = [f"{a}-s{s}" for a, s, summ in summaries if not summ.complete]
+        summaries = [(a, s, summ) for a, s, summ in summaries if summ.complete]
+        if not summaries:
+            raise ExperimentError(f"{exp.root}: no run is complete yet "
+                                  f"({', '.join(left_out)} still going)")
     reference = M.reference_front([s.front for _, _, s in summaries])
     if len(reference) == 0:
         raise ExperimentError(f"{exp.root}: no run has a valid design yet")
@@ -408,7 +425,8 @@ def compute_metrics(exp: "Experiment", upto: int | None = None) -> MetricsResult
                                          {k: Stat.of([r.metric(k) for r in mine]) for k in ALL_METRICS},
                                          Stat.of([r.compute_s for r in mine]))
     missing = [f"{a}-s{s}" for a, s in spec.planned()
-               if not any(r.algo == a and r.seed == s for r in runs)]
+               if not any(r.algo == a and r.seed == s for r in runs)
+               and f"{a}-s{s}" not in left_out]
     return MetricsResult(
         combo=spec.combo, objectives=tuple(spec.tasks),
         episodes=spec.episodes if upto is None else upto, seeds=tuple(spec.seeds),
@@ -416,7 +434,8 @@ def compute_metrics(exp: "Experiment", upto: int | None = None) -> MetricsResult
         reference_point=np.zeros(len(spec.tasks)),
         reference_rule=REFERENCE_RULE if len(spec.seeds) > 1 else REFERENCE_RULE_ONE_SEED,
         reference_front=reference, runs=tuple(runs), summary=summary, missing=tuple(missing),
-        hv_curves=curves, evaluator=spec.evaluator, current_world_version=current_world_version())
+        hv_curves=curves, evaluator=spec.evaluator, current_world_version=current_world_version(),
+        left_out=tuple(left_out))
 
 
 # -- table.md ------------------------------------------------------------------
