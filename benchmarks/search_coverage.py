@@ -103,11 +103,19 @@ def main(argv=None) -> int:
                     "which to compute the w-share; default: the raw rewards")
     ap.add_argument("--samples", type=int, default=100_000, help="preferences drawn")
     ap.add_argument("--out", type=Path, help="also write the table (markdown) here")
+    ap.add_argument("--complete-only", action="store_true",
+                    help="leave out the runs that have not finished (as moghs metrics does)")
     args = ap.parse_args(argv)
     runs = sorted(p.parent for p in (args.experiment / "runs").glob("*/run.sqlite"))
     if not runs:
         sys.exit(f"{args.experiment}: no runs under runs/ (is it an experiment written by "
                  "moghs compare?)")
+    left_out = []
+    if args.complete_only:
+        left_out = [r for r in runs if not read_run(r).complete]
+        runs = [r for r in runs if r not in left_out]
+        if not runs:
+            sys.exit(f"{args.experiment}: no run is complete yet")
     if args.samples < 1:
         sys.exit("--samples must be at least 1")
     tasks = json.loads((args.experiment / "compare.json").read_text())["tasks"]
@@ -125,7 +133,9 @@ def main(argv=None) -> int:
     lines = [f"# Search coverage: {args.experiment}", "",
              f"w-share: the share of {args.samples:,} uniform preferences under which the most "
              f"evaluated design maximises w . (r / s) over the run's front ({unit}). "
-             f"Settled: episodes after the first {SETTLED:.0%}.", "",
+             f"Settled: episodes after the first {SETTLED:.0%}."
+             + (f" Unfinished runs left out: {', '.join(r.name for r in left_out)}."
+                if left_out else ""), "",
              "| run | evals | distinct | new per tenth | most evaluated: share | its rewards "
              "| chosen when settled | w-share | best per objective | HV after (evaluations) |",
              "|---|---|---|---|---|---|---|---|---|---|"]
