@@ -399,6 +399,7 @@ def compute_metrics(exp: "Experiment", upto: int | None = None,
         summaries = [(a, s, summ.truncated(upto)) for a, s, summ in summaries]
     if not summaries:
         raise ExperimentError(f"{exp.root}: no run has started yet")
+    started = {(a, s) for a, s, _ in summaries}
     left_out: list[str] = []
     if complete_only:
         left_out = [f"{a}-s{s}" for a, s, summ in summaries if not summ.complete]
@@ -424,9 +425,7 @@ def compute_metrics(exp: "Experiment", upto: int | None = None,
         summary[algo] = AlgorithmSummary(len(mine),
                                          {k: Stat.of([r.metric(k) for r in mine]) for k in ALL_METRICS},
                                          Stat.of([r.compute_s for r in mine]))
-    missing = [f"{a}-s{s}" for a, s in spec.planned()
-               if not any(r.algo == a and r.seed == s for r in runs)
-               and f"{a}-s{s}" not in left_out]
+    missing = [f"{a}-s{s}" for a, s in spec.planned() if (a, s) not in started]
     return MetricsResult(
         combo=spec.combo, objectives=tuple(spec.tasks),
         episodes=spec.episodes if upto is None else upto, seeds=tuple(spec.seeds),
