@@ -315,7 +315,7 @@ def main(argv=None) -> int:
         return 0
     second_projection(args, timings, b, episodes, ray_part, slot, learn, run_b, run_episodes)
     if args.forked_from is not None:
-        forked_projection(args, timings, b, episodes, ray_part, learn)
+        forked_projection(args, timings, cores, b, episodes, ray_part, learn)
     return 0
 
 
@@ -336,8 +336,7 @@ def forked_design(run: Path, slots: int, passes: int, cores: int) -> tuple[dict,
     return r, project(r, cores)
 
 
-def forked_projection(args, timings, b, episodes, ray_part, learn) -> None:
-    cores = 64
+def forked_projection(args, timings, cores, b, episodes, ray_part, learn) -> None:
     r, passes = forked_design(args.forked_from, b, args.forked_passes, cores)
     q = passes[-1]
     print()

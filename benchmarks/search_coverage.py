@@ -62,8 +62,8 @@ def winning_share(front: np.ndarray, target: np.ndarray, weights: np.ndarray,
     return float(np.mean(values[:, -1] >= values.max(axis=1) - 1e-12))
 
 
-def coverage(run: Path, weights: np.ndarray, scales: np.ndarray | None) -> dict:
-    summary = read_run(run)
+def coverage(run: Path, summary, weights: np.ndarray, scales: np.ndarray | None) -> dict:
+    """``summary``: the run's :func:`read_run`."""
     if not summary.keys:
         raise SystemExit(f"{run}: no evaluations recorded yet")
     store = RunStore.open(run, readonly=True)
@@ -110,9 +110,10 @@ def main(argv=None) -> int:
     if not runs:
         sys.exit(f"{args.experiment}: no runs under runs/ (is it an experiment written by "
                  "moghs compare?)")
+    summaries = {r: read_run(r) for r in runs}
     left_out = []
     if args.complete_only:
-        left_out = [r for r in runs if not read_run(r).complete]
+        left_out = [r for r in runs if not summaries[r].complete]
         runs = [r for r in runs if r not in left_out]
         if not runs:
             sys.exit(f"{args.experiment}: no run is complete yet")
@@ -128,7 +129,7 @@ def main(argv=None) -> int:
         if len(scales) != len(tasks) or np.any(scales <= 0):
             sys.exit(f"--scales: expected {len(tasks)} numbers above 0 ({', '.join(tasks)})")
     weights = uniform_simplex(len(tasks), args.samples)
-    rows = [coverage(run, weights, scales) for run in runs]
+    rows = [coverage(run, summaries[run], weights, scales) for run in runs]
     unit = "raw rewards" if scales is None else f"objective scales {args.scales}"
     lines = [f"# Search coverage: {args.experiment}", "",
              f"w-share: the share of {args.samples:,} uniform preferences under which the most "
