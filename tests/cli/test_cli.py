@@ -368,19 +368,30 @@ TEN_THOUSAND_RULES = ", ".join(["0"] + ["1"] * 9999)
 OVER_THE_LIMIT = ", ".join(["0"] + ["1"] * 1000)
 
 
+# Runs one command and prints its own peak memory: RUSAGE_CHILDREN of the test process would
+# cover every child that any earlier test of the same worker started (1.2 GB after the search
+# tests), so a fresh wrapper measures the one command it runs.
+_PEAK_RSS_WRAPPER = """
+import resource, subprocess, sys
+proc = subprocess.run(sys.argv[1:])
+sys.stdout.write(str(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss))
+sys.exit(proc.returncode)
+"""
+
+
 def test_ten_thousand_rules_end_fast_in_little_memory(tmp_path):
     """The probe that grew to 24 GB in 8 minutes: now one line, exit 2, in seconds."""
-    import resource
     import time
     env = dict(os.environ)
     env.pop("PYTHONPATH", None)
     start = time.perf_counter()
     # a short timeout: without the limit the child would run for minutes into gigabytes
-    proc = subprocess.run(_moghs_command() + ["design", "inspect", "--rules", TEN_THOUSAND_RULES],
+    proc = subprocess.run([sys.executable, "-c", _PEAK_RSS_WRAPPER] + _moghs_command()
+                          + ["design", "inspect", "--rules", TEN_THOUSAND_RULES],
                           capture_output=True, text=True, timeout=30, cwd=tmp_path, env=env)
     seconds = time.perf_counter() - start
-    max_rss_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss  # of any child so far
     assert proc.returncode == 2, proc.stderr
+    max_rss_kb = int(proc.stdout)  # of the moghs command alone
     line = proc.stderr.strip()
     assert "\n" not in line and "Traceback" not in line
     assert "max_rules=1000" in line and "--max-rules" in line
