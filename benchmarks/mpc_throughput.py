@@ -10,8 +10,10 @@ For each preset (all of them unless --preset names some), in one process:
       (the evaluation's own episode, replayed): a walking robot's states have
       more contacts, and so cost more per step, than its spawn pose.
 Prints both throughputs (physics steps per second of wall time), their ratio
-(target >= 0.9: the planner's own work is small next to the physics) and the
-seconds per evaluation.
+(target >= 0.9: the planner's own work is small next to the physics), the
+seconds per evaluation, and how far the evaluated episode carried the robot's root
+forward (+x, the direction the flat reward pays for; issue 12's `quick` target is
+1.5 m).
 
     python benchmarks/mpc_throughput.py [--preset paper,fast,quick] [--threads N] [--seed 0]
 """
@@ -105,7 +107,9 @@ def main() -> None:
         raw_steps, raw_seconds = raw_rollouts(world, threads, cfg, horizon, args.seed, starts)
         full_rate = result.physics_steps / full_seconds
         raw_rate = raw_steps / raw_seconds
-        print(f"[{name}] horizon {horizon}, reward {result.reward:.4f}")
+        ends = world.root_qpos(np.stack([starts[0][0], starts[-1][0]]))[:, 0]
+        print(f"[{name}] horizon {horizon}, reward {result.reward:.4f}, "
+              f"{full_seconds:.2f} s per evaluation, walked {ends[1] - ends[0]:.2f} m forward")
         print(f"  (a) full evaluation : {result.physics_steps:>9} steps in {full_seconds:7.2f} s = "
               f"{full_rate:10.0f} steps/s")
         print(f"  (b) raw rollout     : {raw_steps:>9} steps in {raw_seconds:7.2f} s = "
