@@ -73,3 +73,19 @@ def stored_evaluations(run_dir) -> list[tuple]:
                             "FROM evaluations ORDER BY episode, slot").fetchall()
     finally:
         conn.close()
+
+
+def run_fresh(settings, recorder=None, stop_after=None, wrap=None):
+    """``(algorithm, recorder)``: a search built from ``settings`` run into ``recorder`` (a
+    new in-memory one by default), its evaluator closed whatever happens; ``wrap`` wraps the
+    evaluator, ``stop_after`` ends after that many episodes."""
+    from moghs.search import MemoryRecorder, build, run_search
+    algo, evaluator = build(settings)
+    recorder = recorder if recorder is not None else MemoryRecorder()
+    if wrap is not None:
+        evaluator = wrap(evaluator)
+    try:
+        run_search(algo, evaluator, recorder, stop_after=stop_after)
+    finally:
+        evaluator.close()
+    return algo, recorder

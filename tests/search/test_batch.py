@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import run_fresh  # noqa: F401 (test_overlap takes it from here)
 from moghs.config import ConfigError
 from moghs.search import MemoryRecorder, SearchError, SearchSettings, build, run_search
 from moghs.search.algorithms import Algorithm, Proposal, register_algorithm
@@ -49,18 +50,6 @@ def settings_for(algo, batch=B, seed=0, **extra):
     return SearchSettings(algo=algo, tasks=list(tasks), episodes=episodes, seed=seed,
                           evaluator="mock", workers=1, batch=batch,
                           algo_overrides=dict(overrides, **extra))
-
-
-def run_fresh(settings, recorder=None, stop_after=None, wrap=None):
-    algo, evaluator = build(settings)
-    recorder = recorder if recorder is not None else MemoryRecorder()
-    if wrap is not None:
-        evaluator = wrap(evaluator)
-    try:
-        run_search(algo, evaluator, recorder, stop_after=stop_after)
-    finally:
-        evaluator.close()
-    return algo, recorder
 
 
 @functools.lru_cache(maxsize=None)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 
+from conftest import run_fresh
 from moghs.control.config import planner_preset
 from moghs.grammar import load_grammar
 from moghs.robot.links import build_normalized_robot
@@ -22,12 +23,7 @@ def test_a_search_with_the_real_evaluator_scores_as_evaluate_does():
     settings = SearchSettings(algo="random", tasks=TASKS, episodes=3, seed=4, preset="tiny",
                               workers=1)
     settings.validate()
-    algo, evaluator = build(settings)
-    recorder = MemoryRecorder()
-    try:
-        run_search(algo, evaluator, recorder)
-    finally:
-        evaluator.close()
+    _, recorder = run_fresh(settings)
     evaluations = recorder.evaluations()
     assert len(evaluations) == 3
     grammar = load_grammar()
