@@ -77,6 +77,8 @@ def test_a_batched_search_and_its_resume(capsys, in_tmp_dir):
     straight = stored_evaluations(in_tmp_dir / "straight")
     assert [(e, s) for e, s, *_ in straight] == [(e, s) for e in range(5) for s in range(4)]
     assert all(len({k for e, _, k, *_ in straight if e == ep}) == 4 for ep in range(5))
+    code, out, err = run(capsys, "runs", "show", in_tmp_dir / "straight")
+    assert "learning   Adam at 0.0004 (lr 0.0001 x 4 designs per episode: batch_lr linear)" in out
 
     # the same run, cut: two episodes, then episode 2 with slots 0 and 2 only
     settings = SearchSettings.from_json(RunStore.open(in_tmp_dir / "straight",
@@ -98,6 +100,9 @@ def test_a_batched_search_and_its_resume(capsys, in_tmp_dir):
     code, out, err = run(capsys, "runs", "show", in_tmp_dir / "cut")
     assert code == 0, err
     assert "2 / 5 episodes (in progress or interrupted, 4 designs per episode: 10 evaluations)" in out
+    # made outside drive(), as a moghs before runs recorded their defaults made runs
+    assert ("learning   Adam at 0.0001 (lr 0.0001 at any batch: batch_lr fixed, the run made "
+            "before the default became linear)") in out
     code, out, err = run(capsys, "resume", in_tmp_dir / "cut", "--quiet")
     assert code == 0, err
     assert "5 episodes (20 evaluations)" in out
@@ -109,6 +114,7 @@ def test_a_batched_search_and_its_resume(capsys, in_tmp_dir):
     info = json.loads(out)
     assert info["settings"]["batch"] == 4
     assert info["episodes_done"] == 5 and info["evaluations_done"] == 20
+    assert info["adam_lr"] == 1e-4
     with (in_tmp_dir / "cut" / "designs.csv").open(newline="") as f:
         table = list(csv.DictReader(f))
     assert [(int(r["episode"]), int(r["slot"])) for r in table] == [(e, s) for e, s, *_ in straight]

@@ -248,6 +248,30 @@ def _planner_line(store, settings: dict) -> str:
     return line
 
 
+def _batch_learning(store, settings: dict) -> tuple[float, str] | None:
+    """``(rate, line)``: the rate Adam runs at in a batched learning run, and why; None for
+    B = 1 (which learns at lr under any rule) and for algorithms that do not learn."""
+    from moghs.config import ConfigError
+    from moghs.experiments.runs import with_made_defaults
+    from moghs.search import SearchSettings
+    try:
+        made = SearchSettings.from_json(settings)
+        if made.batch == 1:
+            return None
+        pinned = with_made_defaults(store, made)
+        config = pinned.algorithm_config()
+    except (ConfigError, TypeError, ValueError, KeyError):
+        return None
+    if not hasattr(config, "adam_lr"):
+        return None
+    if config.batch_lr == "linear":
+        why = f"lr {config.lr:g} x {made.batch} designs per episode: batch_lr linear"
+    else:
+        old = (", the run made before the default became linear" if pinned is not made else "")
+        why = f"lr {config.lr:g} at any batch: batch_lr fixed{old}"
+    return config.adam_lr, f"Adam at {config.adam_lr:g} ({why})"
+
+
 def _field_text(value) -> str:
     """A planner field as a user writes it with ``--set``: a task's own settings as
     ``spin:1.5``, not as a Python dict."""
@@ -303,11 +327,13 @@ def run_show_cmd(args) -> int:
     hv = hypervolume(points) if len(points) else 0.0
     infos = store.episode_infos()
     secs = {k: float(np.sum([t.get(k, 0.0) for _, _, t in infos])) for k in ("design", "evaluate", "learn")}
+    learning = _batch_learning(store, settings)
     if args.json:
         print_json({"run": str(store.path), "settings": settings, "episodes_done": done,
                     "evaluations_done": len(store.evaluations()),
                     "world_version": world, "current_world_version": current,
                     "planner": recorded_planner(store),
+                    "adam_lr": learning[0] if learning else None,
                     "hypervolume": hv, "seconds": secs,
                     "pareto": [{"design_key": k, "rules": r, "rewards": v} for k, r, v in members]})
         return 0
@@ -328,6 +354,8 @@ def run_show_cmd(args) -> int:
     batch = int(settings.get("batch", 1))
     per = f", {batch} designs per episode: {len(store.evaluations())} evaluations" if batch > 1 else ""
     print(f"progress   {done} / {settings['episodes']} episodes ({state}{per})")
+    if learning:
+        print(f"learning   {learning[1]}")
     print(f"time       design {secs['design']:.1f} s, evaluation {secs['evaluate']:.1f} s, "
           f"learning {secs['learn']:.1f} s")
     print(f"front      {len(members)} designs, hypervolume {hv:.4f} (reference point: origin)")

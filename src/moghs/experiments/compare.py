@@ -20,7 +20,8 @@ from typing import Callable
 from moghs.errors import MoghsError
 from moghs.search import SearchSettings
 
-from .runs import RunSummary, drive, open_or_create, read_run
+from .runs import (CHANGED_DEFAULTS, RunSummary, current_defaults, drive, open_or_create, read_run,
+                   record_made_defaults)
 from .store import RunBusyError, RunError
 
 SPEC_NAME = "compare.json"
@@ -47,6 +48,13 @@ class CompareSpec:
     # designs per episode of every run (--batch); experiments from before batches have none: 1.
     # An algorithm that takes no batch says so in its check and is skipped with the reason.
     batch: int = 1
+    # The defaults of runs.CHANGED_DEFAULTS the experiment was made under, which every run it
+    # makes records, so that a run added later (a seed, a baseline, the next run of the plan)
+    # is made as the first ones were; experiments from before the field have none: the old ones.
+    made_defaults: dict | None = None
+
+    def run_defaults(self) -> dict:
+        return {**CHANGED_DEFAULTS, **(self.made_defaults or {})}
 
     def skipped(self) -> dict[str, str]:
         """Algorithms left out, with the reason: those the combination's protocol leaves out
@@ -129,6 +137,8 @@ class Experiment:
         if root.exists() and (not root.is_dir() or any(root.iterdir())):
             raise ExperimentError(f"{root} exists and is not an empty directory; choose another --out")
         spec.validate()
+        if spec.made_defaults is None:
+            spec = dataclasses.replace(spec, made_defaults=current_defaults())
         root.mkdir(parents=True, exist_ok=True)
         exp = cls(root, spec)
         exp._write_spec()
@@ -172,7 +182,10 @@ class Experiment:
         """compare.json, replaced atomically: an interrupted write leaves the plan before it."""
         path = self.root / SPEC_NAME
         tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(dataclasses.asdict(self.spec), indent=2) + "\n")
+        data = dataclasses.asdict(self.spec)
+        if data["made_defaults"] is None:  # an experiment from before the field stays as it was
+            del data["made_defaults"]
+        tmp.write_text(json.dumps(data, indent=2) + "\n")
         os.replace(tmp, path)
 
     def run_dir(self, algo: str, seed: int) -> Path:
@@ -271,6 +284,7 @@ class Experiment:
                 store.lock(wait=wait)
             except RunBusyError:
                 return False
+            record_made_defaults(store, self.spec.run_defaults())
             done = store.episodes_done()
             progress = on_start(k, n, algo, seed, done) if on_start else None
             if done < settings.episodes:

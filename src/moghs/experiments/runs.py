@@ -29,6 +29,13 @@ IDENTITY_FIELDS = ("algo", "tasks", "episodes", "seed", "grammar", "preset", "pl
 # What a setting that a run stored before the setting existed means (a run without batch: 1).
 IDENTITY_DEFAULTS = {"batch": 1}
 EXECUTION_OVERRIDES = ("torch_threads",)
+# Algorithm settings whose default changed after runs were made with the old one, with that
+# old default. A run records the defaults it was made under (the MADE_DEFAULTS meta row); one
+# made before the row existed continues at the old defaults, as its first episodes ran
+# (with_made_defaults): a checkpointed optimiser keeps its rate anyway, but a discrete-weights
+# sub-run that starts after a resume builds a new one.
+CHANGED_DEFAULTS = {"batch_lr": "fixed"}
+MADE_DEFAULTS_META = "made_defaults"
 # Evaluators whose rewards come from no simulation (a change of the world changes nothing).
 WORLDLESS_EVALUATORS = ("mock",)
 
@@ -78,6 +85,8 @@ def drive(store: RunStore, settings: SearchSettings, on_progress: Callable | Non
     store.lock()
     check_world_version(store, settings)
     check_planner(store, settings)
+    record_made_defaults(store)
+    settings = with_made_defaults(store, settings)
     if executor is None:
         return _drive(store, settings, on_progress, None)
     # where runs share this process (compare on a cluster), the run's turn at the driver
@@ -103,6 +112,50 @@ def _drive(store, settings, on_progress, executor) -> ParetoArchive:
     evaluator.close()
     store.export_csv(settings.tasks, algo.config.invalid_reward)
     return archive
+
+
+def _config_defaults(algo: str) -> dict:
+    from moghs.search.algorithms import algorithm_class
+    return {f.name: f.default for f in dataclasses.fields(algorithm_class(algo).config_class)}
+
+
+def current_defaults() -> dict:
+    """This moghs's defaults of CHANGED_DEFAULTS (as the registered algorithms that have
+    them define them): what a run or an experiment made now records."""
+    from moghs.search.algorithms import ALGORITHMS
+    out = {}
+    for algo in sorted(ALGORITHMS):
+        defaults = _config_defaults(algo)
+        out.update({k: defaults[k] for k in CHANGED_DEFAULTS if k in defaults and k not in out})
+    return out
+
+
+def record_made_defaults(store: RunStore, made: dict | None = None) -> None:
+    """A run with nothing evaluated yet records the defaults it is made under: ``made``
+    where its experiment was made under older ones, this moghs's otherwise. A run that
+    recorded them keeps what it recorded."""
+    if store.meta(MADE_DEFAULTS_META) is None and _nothing_evaluated(store):
+        store.set_meta(MADE_DEFAULTS_META, json.dumps(
+            current_defaults() if made is None else made, sort_keys=True))
+
+
+def made_defaults(store: RunStore) -> dict:
+    """The defaults of CHANGED_DEFAULTS the run was made under (the old ones for a run made
+    before runs recorded them, and for a default that changed after the run was made)."""
+    text = store.meta(MADE_DEFAULTS_META)
+    return {**CHANGED_DEFAULTS, **(json.loads(text) if text is not None else {})}
+
+
+def with_made_defaults(store: RunStore, settings: SearchSettings) -> SearchSettings:
+    """The settings with each changed default the run did not set itself pinned to the one it
+    was made under, so that it continues as it began; unchanged where the algorithm has no
+    such field or the run was made under today's defaults."""
+    fields = _config_defaults(settings.algo)
+    pins = {k: v for k, v in made_defaults(store).items()
+            if k in fields and k not in settings.algo_overrides and fields[k] != v}
+    if not pins:
+        return settings
+    return dataclasses.replace(settings, algo_overrides={**settings.algo_overrides, **pins})
 
 
 def check_world_version(store: RunStore, settings: SearchSettings) -> None:

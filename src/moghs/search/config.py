@@ -15,6 +15,12 @@ from moghs.config import ConfigError
 from .schedule import SCHEDULES
 
 MAX_SEED = 2 ** 63 - 1  # numpy's SeedSequence and torch.manual_seed both take it
+# How a batch's learning rate follows B (GHSConfig.batch_lr): a batch learns once per episode,
+# with the episode's opt_iter steps, so at equal evaluations B designs per episode take 1/B of
+# B = 1's Adam steps. An Adam step moves each weight by about lr whatever the gradient's size,
+# so 1/B of the steps at B x lr cover B = 1's distance ("linear"); "fixed" keeps lr at any B
+# (runs made before "linear" became the default, experiments/runs.py CHANGED_DEFAULTS).
+BATCH_LR_RULES = ("linear", "fixed")
 
 
 def _need(ok: bool, name: str, what: str, value) -> None:
@@ -58,6 +64,7 @@ class GHSConfig(RandomConfig):
     opt_iter: int = 25  # Adam steps per episode
     batch_size: int = 32
     lr: float = 1e-4
+    batch_lr: str = "linear"  # BATCH_LR_RULES; B = 1 learns at lr either way, bit for bit
     eps_start: float = 1.0
     eps_end: float = 0.1
     eps_decay: float = 0.3
@@ -81,6 +88,8 @@ class GHSConfig(RandomConfig):
         _need(self.opt_iter >= 0, "opt_iter", "0 or more", self.opt_iter)
         _need(self.batch_size >= 1, "batch_size", "at least 1", self.batch_size)
         _need(_finite(self.lr) and self.lr > 0, "lr", "a finite number above 0", self.lr)
+        _need(self.batch_lr in BATCH_LR_RULES, "batch_lr", " or ".join(BATCH_LR_RULES),
+              self.batch_lr)
         for prefix in ("eps", "eps_sample"):
             for part in ("start", "end"):
                 name = f"{prefix}_{part}"
@@ -105,6 +114,12 @@ class GHSConfig(RandomConfig):
         # more threads than cores is clamped when the run starts (learning.torch_threads), not
         # refused: a run made on a bigger machine must still resume on a smaller one
         _need(self.torch_threads >= 0, "torch_threads", "0 (all cores) or more", self.torch_threads)
+
+    @property
+    def adam_lr(self) -> float:
+        """The rate Adam runs at: ``lr`` x B under the linear rule, ``lr`` under the fixed one
+        (``lr * 1`` is ``lr`` exactly, so B = 1 is unchanged)."""
+        return self.lr * self.batch if self.batch_lr == "linear" else self.lr
 
 
 @dataclasses.dataclass(frozen=True)

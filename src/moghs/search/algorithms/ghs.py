@@ -81,7 +81,8 @@ class GHS(LearningAlgorithm):
         self.weight = np.ones(1) if config.weight is None else np.asarray(config.weight, dtype=float)
         torch.manual_seed(config.seed)
         self.encoder = encoder or FeatureEncoder(space.grammar)
-        self.learner = Learner(ScalarHeuristic(self.encoder, config.max_nodes), config.lr)
+        self.learner = Learner(ScalarHeuristic(self.encoder, config.max_nodes),
+                               config.adam_lr)
         self.v_hat: dict[str, float] = {}
         self.pool: list[str] = []
         self.counts: dict = {}

@@ -104,7 +104,8 @@ class MOGHS(LearningAlgorithm):
         from moghs.heuristic import FeatureEncoder, UniversalHeuristic
         torch.manual_seed(config.seed)
         self.encoder = encoder or FeatureEncoder(space.grammar)
-        self.learner = Learner(UniversalHeuristic(self.encoder, self.m, config.max_nodes), config.lr)
+        self.learner = Learner(UniversalHeuristic(self.encoder, self.m, config.max_nodes),
+                               config.adam_lr)
         self.dag = DesignDAG(self.m, space.initial)
         self.counts: dict = {}
         self._eps = (1.0, 1.0)
