@@ -25,7 +25,6 @@ a batch's record lists its slots.
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from moghs.config import ConfigError
 
@@ -79,6 +78,7 @@ class GHS(LearningAlgorithm):
         super().__init__(config, objectives, space)
         from moghs.heuristic import FeatureEncoder, ScalarHeuristic
         self.weight = np.ones(1) if config.weight is None else np.asarray(config.weight, dtype=float)
+        import torch  # here, not at import: listing the algorithms (--help) needs no torch
         torch.manual_seed(config.seed)
         self.encoder = encoder or FeatureEncoder(space.grammar)
         self.learner = Learner(ScalarHeuristic(self.encoder, config.max_nodes),

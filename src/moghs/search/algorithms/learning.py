@@ -6,6 +6,10 @@ pieces, not another algorithm's private names (brax's one module per algorithm).
 Torch's thread count is a process-wide setting, so it is not set here: the driver
 applies an algorithm's ``torch_threads`` for the length of a run
 (:func:`torch_threads`), and a library caller keeps its own.
+
+Torch is imported where it is used, not with this module: importing the algorithms (to
+list them in ``--help``, to read a run's settings in ``runs show``) would otherwise take
+seconds of torch's import.
 """
 
 from __future__ import annotations
@@ -14,18 +18,22 @@ import contextlib
 import copy
 import os
 import threading
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from ..schedule import epsilon
 from .base import Algorithm
+
+if TYPE_CHECKING:
+    import torch
 
 
 class Learner:
     """A heuristic network and its Adam optimiser, checkpointed as tensors only."""
 
     def __init__(self, net, lr: float):
+        import torch
         self.net = net
         self.opt = torch.optim.Adam(net.parameters(), lr=lr)
 
@@ -41,6 +49,7 @@ class Learner:
 def torch_threads(n: int):
     """Run a block with ``n`` torch threads (0 or more than the cores: all cores), then restore
     the caller's count."""
+    import torch
     cores = os.cpu_count() or 1
     before = torch.get_num_threads()
     torch.set_num_threads(n if 0 < n <= cores else cores)
@@ -72,10 +81,12 @@ class LearningAlgorithm(Algorithm):
     _eps: tuple[float, float] = (1.0, 1.0)
 
     def state(self):
+        import torch
         return {"rng": self.rng.bit_generator.state, "learner": self.learner.state(),
                 "torch_rng": torch.get_rng_state()}
 
     def load_state(self, state):
+        import torch
         self.rng.bit_generator.state = state["rng"]
         self.learner.load(state["learner"])
         torch.set_rng_state(state["torch_rng"])

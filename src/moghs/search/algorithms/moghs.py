@@ -61,7 +61,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import torch
 
 from moghs.config import ConfigError
 
@@ -102,6 +101,7 @@ class MOGHS(LearningAlgorithm):
     def __init__(self, config, objectives, space, encoder=None):
         super().__init__(config, objectives, space)
         from moghs.heuristic import FeatureEncoder, UniversalHeuristic
+        import torch  # here, not at import: listing the algorithms (--help) needs no torch
         torch.manual_seed(config.seed)
         self.encoder = encoder or FeatureEncoder(space.grammar)
         self.learner = Learner(UniversalHeuristic(self.encoder, self.m, config.max_nodes),
