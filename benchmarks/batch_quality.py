@@ -25,6 +25,9 @@ to the evaluations it has) and writes, into ``--out`` (default ``results/batch-q
                                        [B=DIR ...]
 
 Without ``B=DIR`` arguments, every ``--out``/b* directory is read (its B from its name).
+Each experiment is labelled with the rate its runs' Adam learns at (``batch_lr``: lr x B
+for a batched run made under the linear rule, lr for one made before it), so one B may
+be given twice, at two rates (``8=results/batch-quality/b8 8=results/batch-quality-lr/b8``).
 """
 
 from __future__ import annotations
@@ -59,6 +62,22 @@ def curves_of(directory: Path) -> tuple[dict[int, np.ndarray], str]:
                      f"{'/'.join(map(str, res.world_versions)) or '-'}"
 
 
+def adam_rate(directory: Path) -> float:
+    """The rate the experiment's first run learns at, as that run continues (its made
+    defaults pinned: experiments/runs.with_made_defaults)."""
+    from moghs.experiments.runs import with_made_defaults
+    from moghs.experiments.store import RunStore
+    from moghs.search import SearchSettings
+    exp = Experiment.open(directory)
+    algo, seed = exp.spec.planned()[0]
+    store = RunStore.open(exp.run_dir(algo, seed), readonly=True)
+    try:
+        config = with_made_defaults(store, SearchSettings.from_json(store.settings)).algorithm_config()
+    finally:
+        store.close()
+    return config.adam_lr
+
+
 def mean_at(per_seed: dict[int, np.ndarray], n: int) -> tuple[float, float] | None:
     """Mean and min..max half-range of the HV after n evaluations, if every seed got there."""
     if not per_seed or any(len(c) < n for c in per_seed.values()):
@@ -75,37 +94,42 @@ def main(argv=None) -> int:
     p.add_argument("experiments", nargs="*", metavar="B=DIR")
     args = p.parse_args(argv)
     at = [int(x) for x in args.at.split(",") if x]
-    dirs: dict[int, Path] = {}
+    entries: list[tuple[int, Path]] = []
     for item in args.experiments:
         b, _, d = item.partition("=")
         if not b.isdigit() or not d:
             p.error(f"expected B=DIR, got {item!r}")
-        dirs[int(b)] = Path(d)
-    if not dirs:
+        entries.append((int(b), Path(d)))
+    if not entries:
         for d in sorted(args.out.glob("b*")):
             m = re.fullmatch(r"b(\d+)", d.name)
             if m and (d / "compare.json").exists():
-                dirs[int(m.group(1))] = d
-    if not dirs:
+                entries.append((int(m.group(1)), d))
+    if not entries:
         p.error(f"no experiments given and none found as {args.out}/b<B>")
-    curves, what = {}, set()
-    for b in sorted(dirs):
-        curves[b], w = curves_of(dirs[b])
+    entries.sort(key=lambda e: e[0])  # stable: one B's experiments in the order given
+    curves, rates, what = [], [], set()
+    for b, d in entries:
+        per_seed, w = curves_of(d)
+        curves.append((b, per_seed))
+        rates.append(adam_rate(d))
         what.add(w)
     args.out.mkdir(parents=True, exist_ok=True)
-    labels = {b: f"B = {b}" for b in curves}
-    paths = plot_hypervolume({labels[b]: list(c.values()) for b, c in curves.items()},
+    labels = [f"B = {b}, Adam at {r:g}" for (b, _), r in zip(curves, rates)]
+    if len(set(labels)) != len(labels):
+        p.error("two experiments of the same B learn at the same rate: " + ", ".join(labels))
+    paths = plot_hypervolume({label: list(c.values()) for label, (_, c) in zip(labels, curves)},
                              args.out / "hypervolume",
                              "Hypervolume against evaluations, by designs per episode B",
                              HV_LABEL)
     rows = []
-    base = curves.get(1)
-    for b, per_seed in curves.items():
+    base = next((c for b, c in curves if b == 1), None)
+    for (b, per_seed), rate in zip(curves, rates):
         done = {s: len(c) for s, c in per_seed.items()}
         for n in at:
             got = mean_at(per_seed, n)
             ref = mean_at(base, n) if base is not None else None
-            rows.append(dict(B=b, evaluations=n, seeds=len(per_seed),
+            rows.append(dict(B=b, adam_lr=rate, evaluations=n, seeds=len(per_seed),
                              mean_hv=None if got is None else round(got[0], 4),
                              range_hv=None if got is None else round(got[1], 4),
                              vs_b1=None if got is None or ref is None else round(got[0] / ref[0], 4),
@@ -119,11 +143,12 @@ def main(argv=None) -> int:
              "range = max - min over seeds; `vs B = 1` = the ratio of the means at the same N. "
              "Empty where a seed has not got that far yet. Target: B = 8 within "
              f"{TARGET:.0%} of B = 1.", "",
-             "| B | evaluations | seeds | mean HV | range | vs B = 1 | evaluations per seed |",
-             "|---|---|---|---|---|---|---|"]
+             "| B | Adam's rate | evaluations | seeds | mean HV | range | vs B = 1 | evaluations per seed |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         cell = lambda v: "" if v is None else f"{v:g}"  # noqa: E731
-        lines.append(f"| {r['B']} | {r['evaluations']} | {r['seeds']} | {cell(r['mean_hv'])} | "
+        lines.append(f"| {r['B']} | {r['adam_lr']:g} | {r['evaluations']} | {r['seeds']} | "
+                     f"{cell(r['mean_hv'])} | "
                      f"{cell(r['range_hv'])} | {cell(r['vs_b1'])} | {r['evaluations_done']} |")
     (args.out / "table.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
