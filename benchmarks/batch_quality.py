@@ -115,12 +115,12 @@ def main(argv=None) -> int:
         rates.append(adam_rate(d))
         what.add(w)
     args.out.mkdir(parents=True, exist_ok=True)
-    labels = [f"B = {b}, Adam at {r:g}" for (b, _), r in zip(curves, rates)]
+    labels = [f"B = {b}, Adam {r:g}" for (b, _), r in zip(curves, rates)]
     if len(set(labels)) != len(labels):
         p.error("two experiments of the same B learn at the same rate: " + ", ".join(labels))
     paths = plot_hypervolume({label: list(c.values()) for label, (_, c) in zip(labels, curves)},
                              args.out / "hypervolume",
-                             "Hypervolume against evaluations, by designs per episode B",
+                             "Hypervolume by designs per episode B",
                              HV_LABEL)
     rows = []
     base = next((c for b, c in curves if b == 1), None)
