@@ -36,11 +36,13 @@ next to the paper's 20 h (2000 evaluations one after another on a 64-core machin
 The mock search of (1) is a few episodes old, and a young search designs fast. A long
 batched search does not: its design phase grows with the design DAG and with B (B slots,
 each under its own preference, visit more states than the bounded graph and feature
-caches hold). So a second table (``--design-from RUN``, default the B = 32 run of
-``results/batch-quality/b32`` where it exists) takes the design seconds per slot and the
-learning seconds per episode that a real batched run recorded (medians over its episodes;
-design-height, the same MOGHS, one core each with another search on the other core), and
-projects with B such design slots per episode.
+caches hold). So a second table per run (``--design-from RUN [RUN ...]``, default the
+three B = 32 runs of ``results/batch-quality-lr/b32``, which learn at the default lr x B,
+where they exist; the fixed-rate runs of ``results/batch-quality/b32`` designed 10-20 times
+longer) takes the design seconds per slot and the learning seconds per episode that a real
+batched run recorded (medians over its episodes; design-height, the same MOGHS, one core
+each with another search on the other core), and projects with B such design slots per
+episode.
 
 A third table (``--forked-from RUN``, a batched MOGHS run with a checkpoint: an unfinished
 one) projects the same long search with its design phase forked on the driver's 64 cores
@@ -53,7 +55,7 @@ median, as in the second table. This takes minutes: 64 late slots one after anot
 
     python benchmarks/ray_scaling.py [--cpus 4,16,64] [--sleep 2] [--episodes 3]
                                      [--presets paper,fast,quick,tiny] [--no-projection]
-                                     [--design-from RUN] [--design-workers W]
+                                     [--design-from RUN ...] [--design-workers W]
                                      [--overlap-learning] [--forked-from RUN]
 
 ``--design-workers W`` runs (1) with MOGHS's forked slots (``design_workers = W``; see
@@ -95,7 +97,8 @@ PAPER = dict(num_samples=16, depth=40, opt_iter=25, batch_size=32, num_weights=1
 PAPER_EPISODES = 2000
 PAPER_HOURS = 20.0  # the paper's flat-design search on a 64-core machine
 TARGETS = {16: 0.8, 64: 0.6}
-REAL_RUN = Path("results/batch-quality/b32/runs/moghs-s0")
+# the B = 32 runs at the default linear rate (the fixed-rate ones: results/batch-quality/b32)
+REAL_RUNS = [Path(f"results/batch-quality-lr/b32/runs/moghs-s{s}") for s in range(3)]
 
 
 def recorded_phases(run: Path) -> tuple[float, float, int, int]:
@@ -245,9 +248,10 @@ def main(argv=None) -> int:
                    help="MOGHS overlap_learning: each episode learns while the next designs "
                         "and evaluates")
     p.add_argument("--no-projection", action="store_true")
-    p.add_argument("--design-from", type=Path, default=REAL_RUN,
-                   help="a batched run whose recorded design and learning seconds give the "
-                        f"second projection (default {REAL_RUN}, where it exists)")
+    p.add_argument("--design-from", type=Path, nargs="+", default=REAL_RUNS,
+                   help="batched runs whose recorded design and learning seconds give the "
+                        "second projection, one table each (default: the three B = 32 runs "
+                        "of results/batch-quality-lr/b32, where they exist)")
     p.add_argument("--forked-from", type=Path, default=None,
                    help="a batched moghs run with a checkpoint: a third projection with its next "
                         "episode's 64 slots forked on the driver's 64 cores (minutes)")
@@ -308,13 +312,17 @@ def main(argv=None) -> int:
     print(f"({PAPER_EPISODES} evals: the paper's budget, {episodes} episodes of {b}; "
           f"{PAPER_EPISODES} episodes: {PAPER_EPISODES * b} evaluations)")
     from moghs.experiments.store import RunError
-    try:
-        slot, learn, run_b, run_episodes = recorded_phases(args.design_from)
-    except RunError as exc:
-        print(f"(no second projection: {exc})")
-        return 0
-    second_projection(args, timings, b, episodes, ray_part, slot, learn, run_b, run_episodes)
+    learn = None
+    for run in args.design_from:
+        try:
+            slot, learn, run_b, run_episodes = recorded_phases(run)
+        except RunError as exc:
+            print(f"(no second projection from {run}: {exc})")
+            continue
+        second_projection(run, timings, b, episodes, ray_part, slot, learn, run_b, run_episodes)
     if args.forked_from is not None:
+        if learn is None:
+            raise SystemExit("--forked-from takes its learning seconds from a --design-from run")
         forked_projection(args, timings, cores, b, episodes, ray_part, learn)
     return 0
 
@@ -350,11 +358,11 @@ def forked_projection(args, timings, cores, b, episodes, ray_part, learn) -> Non
     driver_table(timings, episodes, ray_part, q["projected"] + learn)
 
 
-def second_projection(args, timings, b, episodes, ray_part, slot, learn, run_b,
+def second_projection(run, timings, b, episodes, ray_part, slot, learn, run_b,
                       run_episodes) -> None:
     design = slot * b
     print()
-    print(f"projection with a long search's driver: {args.design_from} (B = {run_b}, "
+    print(f"projection with a long search's driver: {run} (B = {run_b}, "
           f"{run_episodes} episodes) recorded (medians) {slot:.2f} s of design per "
           f"slot and {learn:.2f} s of learning per episode; per episode: one evaluation + Ray's part "
           f"{ray_part:.2f} s + {b} design slots {design:.1f} s + learning {learn:.2f} s")
