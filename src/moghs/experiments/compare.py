@@ -20,8 +20,7 @@ from typing import Callable
 from moghs.errors import MoghsError
 from moghs.search import SearchSettings
 
-from .runs import (CHANGED_DEFAULTS, RunSummary, current_defaults, drive, open_or_create, read_run,
-                   record_made_defaults)
+from .runs import CHANGED_DEFAULTS, RunSummary, current_defaults, drive, open_or_create, read_run
 from .store import RunBusyError, RunError
 
 SPEC_NAME = "compare.json"
@@ -284,11 +283,10 @@ class Experiment:
                 store.lock(wait=wait)
             except RunBusyError:
                 return False
-            record_made_defaults(store, self.spec.run_defaults())
             done = store.episodes_done()
             progress = on_start(k, n, algo, seed, done) if on_start else None
             if done < settings.episodes:
-                drive(store, settings, progress, executor)
+                drive(store, settings, progress, executor, self.spec.run_defaults())
             return True
         finally:
             store.close()

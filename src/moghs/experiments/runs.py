@@ -74,18 +74,20 @@ def open_or_create(path: str | Path, settings: SearchSettings) -> RunStore:
 
 
 def drive(store: RunStore, settings: SearchSettings, on_progress: Callable | None = None,
-          executor=None) -> ParetoArchive:
+          executor=None, made: dict | None = None) -> ParetoArchive:
     """Run or continue the search to its budget, then export designs.csv and pareto.csv.
 
     ``executor`` (:mod:`moghs.search.executors`, owned by the caller): where the
     evaluations run, this machine's worker processes when None; the run's directory names
-    its work there. A KeyboardInterrupt propagates after the exports, so what was done is
-    on disk. Raises :class:`RunBusyError` when another process is driving the run.
+    its work there. ``made``: the defaults a new run records (record_made_defaults), where
+    its experiment was made under older ones. A KeyboardInterrupt propagates after the
+    exports, so what was done is on disk. Raises :class:`RunBusyError` when another
+    process is driving the run.
     """
     store.lock()
     check_world_version(store, settings)
     check_planner(store, settings)
-    record_made_defaults(store)
+    record_made_defaults(store, made)
     settings = with_made_defaults(store, settings)
     if executor is None:
         return _drive(store, settings, on_progress, None)
