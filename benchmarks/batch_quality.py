@@ -27,7 +27,8 @@ to the evaluations it has) and writes, into ``--out`` (default ``results/batch-q
 Without ``B=DIR`` arguments, every ``--out``/b* directory is read (its B from its name).
 Each experiment is labelled with the rate its runs' Adam learns at (``batch_lr``: lr x B
 for a batched run made under the linear rule, lr for one made before it), so one B may
-be given twice, at two rates (``8=results/batch-quality/b8 8=results/batch-quality-lr/b8``).
+be given twice, at two rates (``8=results/batch-quality/b8 8=results/batch-quality-lr/b8``),
+or with and without MOGHS's ``design_ahead`` or ``overlap_learning`` (also in the label).
 """
 
 from __future__ import annotations
@@ -62,8 +63,8 @@ def curves_of(directory: Path) -> tuple[dict[int, np.ndarray], str]:
                      f"{'/'.join(map(str, res.world_versions)) or '-'}"
 
 
-def adam_rate(directory: Path) -> float:
-    """The rate the experiment's first run learns at, as that run continues (its made
+def run_config(directory: Path):
+    """The algorithm config of the experiment's first run, as that run continues (its made
     defaults pinned: experiments/runs.with_made_defaults)."""
     from moghs.experiments.runs import with_made_defaults
     from moghs.experiments.store import RunStore
@@ -75,7 +76,15 @@ def adam_rate(directory: Path) -> float:
         config = with_made_defaults(store, SearchSettings.from_json(store.settings)).algorithm_config()
     finally:
         store.close()
-    return config.adam_lr
+    return config
+
+
+def label_of(b: int, config) -> str:
+    """B, the rate Adam learns at, and the schedule options that change the search."""
+    extra = [name for name, on in (("designed ahead", getattr(config, "design_ahead", False)),
+                                   ("learning overlapped",
+                                    getattr(config, "overlap_learning", False))) if on]
+    return ", ".join([f"B = {b}", f"Adam {config.adam_lr:g}", *extra])
 
 
 def mean_at(per_seed: dict[int, np.ndarray], n: int) -> tuple[float, float] | None:
@@ -112,24 +121,26 @@ def main(argv=None) -> int:
     for b, d in entries:
         per_seed, w = curves_of(d)
         curves.append((b, per_seed))
-        rates.append(adam_rate(d))
+        rates.append(run_config(d))
         what.add(w)
     args.out.mkdir(parents=True, exist_ok=True)
-    labels = [f"B = {b}, Adam {r:g}" for (b, _), r in zip(curves, rates)]
+    labels = [label_of(b, config) for (b, _), config in zip(curves, rates)]
     if len(set(labels)) != len(labels):
-        p.error("two experiments of the same B learn at the same rate: " + ", ".join(labels))
+        p.error("two experiments of the same B learn at the same rate and schedule: "
+                + ", ".join(labels))
     paths = plot_hypervolume({label: list(c.values()) for label, (_, c) in zip(labels, curves)},
                              args.out / "hypervolume",
                              "Hypervolume by designs per episode B",
                              HV_LABEL)
     rows = []
     base = next((c for b, c in curves if b == 1), None)
-    for (b, per_seed), rate in zip(curves, rates):
+    for (b, per_seed), config, label in zip(curves, rates, labels):
         done = {s: len(c) for s, c in per_seed.items()}
         for n in at:
             got = mean_at(per_seed, n)
             ref = mean_at(base, n) if base is not None else None
-            rows.append(dict(B=b, adam_lr=rate, evaluations=n, seeds=len(per_seed),
+            rows.append(dict(experiment=label, B=b, adam_lr=config.adam_lr, evaluations=n,
+                             seeds=len(per_seed),
                              mean_hv=None if got is None else round(got[0], 4),
                              range_hv=None if got is None else round(got[1], 4),
                              vs_b1=None if got is None or ref is None else round(got[0] / ref[0], 4),
@@ -143,11 +154,11 @@ def main(argv=None) -> int:
              "range = max - min over seeds; `vs B = 1` = the ratio of the means at the same N. "
              "Empty where a seed has not got that far yet. Target: B = 8 within "
              f"{TARGET:.0%} of B = 1.", "",
-             "| B | Adam's rate | evaluations | seeds | mean HV | range | vs B = 1 | evaluations per seed |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| experiment | evaluations | seeds | mean HV | range | vs B = 1 | evaluations per seed |",
+             "|---|---|---|---|---|---|---|"]
     for r in rows:
         cell = lambda v: "" if v is None else f"{v:g}"  # noqa: E731
-        lines.append(f"| {r['B']} | {r['adam_lr']:g} | {r['evaluations']} | {r['seeds']} | "
+        lines.append(f"| {r['experiment']} | {r['evaluations']} | {r['seeds']} | "
                      f"{cell(r['mean_hv'])} | "
                      f"{cell(r['range_hv'])} | {cell(r['vs_b1'])} | {r['evaluations_done']} |")
     (args.out / "table.md").write_text("\n".join(lines) + "\n")

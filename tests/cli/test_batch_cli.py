@@ -120,6 +120,34 @@ def test_a_batched_search_and_its_resume(capsys, in_tmp_dir):
     assert [(int(r["episode"]), int(r["slot"])) for r in table] == [(e, s) for e, s, *_ in straight]
 
 
+def test_a_run_that_designs_ahead_shows_it_and_resumes_from_the_command_line(capsys, in_tmp_dir):
+    """``--set design_ahead=true``: `runs show` tells the design thread's seconds from what
+    the driver waited for, and a run stopped after two episodes resumes with `moghs
+    resume` to the uninterrupted run's evaluations."""
+    from moghs.experiments.store import RunStore
+    from moghs.search import SearchSettings, build, run_search
+    ahead = ["--episodes", 4, "--batch", 3, "--set", "design_ahead=true"]
+    code, out, err = run(capsys, *SEARCH, *ahead, "--out", "straight")
+    assert code == 0, err
+    code, out, err = run(capsys, "runs", "show", in_tmp_dir / "straight")
+    line = next(x for x in out.splitlines() if x.startswith("time"))
+    assert "(designed ahead beside the evaluations: " in line
+    assert "design is what the driver waited for)" in line
+    settings = SearchSettings.from_json(RunStore.open(in_tmp_dir / "straight",
+                                                      readonly=True).settings)
+    assert settings.algorithm_config().design_ahead is True
+    store = RunStore.create(in_tmp_dir / "cut", settings.to_json())
+    algo, evaluator = build(settings)
+    try:
+        run_search(algo, evaluator, store, stop_after=2)
+    finally:
+        evaluator.close()
+        store.close()
+    code, out, err = run(capsys, "resume", in_tmp_dir / "cut", "--quiet")
+    assert code == 0, err
+    assert stored_evaluations(in_tmp_dir / "cut") == stored_evaluations(in_tmp_dir / "straight")
+
+
 def test_a_batched_compare_skips_what_takes_no_batch_and_resumes_with_its_batch(capsys, in_tmp_dir):
     code, out, err = run(capsys, "compare", "--combo", "design-height", "--mock", "--algos",
                          "random,moghs,nsga2", "--episodes", 2, "--seeds", 1, "--batch", 3,

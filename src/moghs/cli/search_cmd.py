@@ -356,8 +356,11 @@ def run_show_cmd(args) -> int:
     print(f"progress   {done} / {settings['episodes']} episodes ({state}{per})")
     if learning:
         print(f"learning   {learning[1]}")
+    ahead = sum(t.get("design_ahead", 0.0) for _, _, t in infos)
+    aside = (f" (designed ahead beside the evaluations: {ahead:.1f} s; design is what the "
+             "driver waited for)" if ahead else "")
     print(f"time       design {secs['design']:.1f} s, evaluation {secs['evaluate']:.1f} s, "
-          f"learning {secs['learn']:.1f} s")
+          f"learning {secs['learn']:.1f} s{aside}")
     print(f"front      {len(members)} designs, hypervolume {hv:.4f} (reference point: origin)")
     _print_front(members, settings["tasks"])
     return 0

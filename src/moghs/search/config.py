@@ -142,6 +142,9 @@ class MOGHSConfig(GHSConfig):
     # learning of episode e in a thread beside the design and evaluation of e + 1, whose
     # design phase therefore asks the network of e - 1 (run.py, learning.py)
     overlap_learning: bool = False
+    # the design of e + 1 in a thread beside the evaluation of e: it sees neither e's results
+    # nor e's learning (run.py, learning.py)
+    design_ahead: bool = False
 
     def __post_init__(self):
         super().__post_init__()
@@ -157,3 +160,7 @@ class MOGHSConfig(GHSConfig):
         _need(not (self.overlap_learning and self.design_workers), "overlap_learning",
               "false with design_workers (no fork while the learning thread runs)",
               self.overlap_learning)
+        _need(isinstance(self.design_ahead, bool), "design_ahead", "true or false",
+              self.design_ahead)
+        _need(not (self.design_ahead and self.design_workers), "design_ahead",
+              "false with design_workers (no fork from the design thread)", self.design_ahead)

@@ -236,21 +236,32 @@ def _takes_ids(method) -> bool:
 
 def _run(algo, evaluator, recorder, archive, checkpoint_every, on_progress, stop_after, heap):
     overlap = getattr(algo, "overlaps_learning", False)
+    ahead = getattr(algo, "designs_ahead", False)
     try:
         return _episodes(algo, evaluator, recorder, archive, checkpoint_every, on_progress,
-                         stop_after, heap, overlap)
-    finally:
-        if overlap:
-            algo.finish_learning()  # no thread outlives the call (an error: already raised)
+                         stop_after, heap, overlap, ahead)
+    finally:  # no thread outlives the call (a thread's error: already raised, or chained)
+        try:
+            if ahead:
+                algo.finish_design_ahead()
+        finally:
+            if overlap:
+                algo.finish_learning()
 
 
 def _episodes(algo, evaluator, recorder, archive, checkpoint_every, on_progress, stop_after,
-              heap, overlap):
+              heap, overlap, ahead):
     """The episode loop. With ``overlap`` (an algorithm's ``overlap_learning``) episode e's
     learning starts after e's checkpoint and runs in a thread while e + 1 designs (with the
     weights before it) and evaluates; e + 1's observation waits for it. The checkpoint is
     taken before the learning's draws, so a resumed run starts that same learning again,
-    and the last episode, which no design phase follows, does not learn."""
+    and the last episode, which no design phase follows, does not learn.
+
+    With ``ahead`` (``design_ahead``) e + 1's batch is designed in a thread while e's is
+    evaluated, and e is observed once both are done, so e + 1 never sees e's results;
+    e's checkpoint holds that batch, so a resumed run evaluates it as designed. An
+    episode's ``design`` seconds are then what the driver waited for the design phase,
+    and ``design_ahead`` the thread's own."""
     invalid = algo.config.invalid_reward
     start = restore(algo, recorder, archive, invalid, heap)
     if overlap and 0 < start < algo.episodes:
@@ -262,9 +273,15 @@ def _episodes(algo, evaluator, recorder, archive, checkpoint_every, on_progress,
         proposals = algo.propose_batch(episode)
         _check_batch(algo, episode, proposals)
         t1 = time.perf_counter()
+        designing = ahead and episode + 1 < algo.episodes
+        if designing:
+            algo.start_design_ahead(episode + 1)
         outcomes, seconds = _evaluate(episode, proposals, evaluator, recorder)
         eval_seconds += seconds
         t2 = time.perf_counter()
+        designed = algo.finish_design_ahead() if designing else None
+        waited = time.perf_counter() - t2
+        t2 += waited
         for proposal, outcome in zip(proposals, outcomes):
             archive.insert(proposal.request.key, list(proposal.request.rules),
                            outcome.vector(invalid))
@@ -275,7 +292,9 @@ def _episodes(algo, evaluator, recorder, archive, checkpoint_every, on_progress,
         checkpoint = None
         if checkpoint_every > 0 and ((episode + 1) % checkpoint_every == 0 or last):
             checkpoint = ckpt.encode(algo.state())
-        timings = {"design": t1 - t0, "evaluate": t2 - t1, "learn": t3 - t2}
+        timings = {"design": t1 - t0 + waited, "evaluate": t2 - waited - t1, "learn": t3 - t2}
+        if designed is not None:
+            timings["design_ahead"] = designed
         recorder.record_episode(episode, episode_info(proposals), record, timings, checkpoint,
                                 archive)
         heap.settle()

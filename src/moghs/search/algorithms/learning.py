@@ -18,12 +18,14 @@ import contextlib
 import copy
 import os
 import threading
+import time
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..evaluator import EvalRequest
 from ..schedule import epsilon
-from .base import Algorithm
+from .base import Algorithm, Proposal
 
 if TYPE_CHECKING:
     import torch
@@ -82,8 +84,11 @@ class LearningAlgorithm(Algorithm):
 
     def state(self):
         import torch
-        return {"rng": self.rng.bit_generator.state, "learner": self.learner.state(),
-                "torch_rng": torch.get_rng_state()}
+        state = {"rng": self.rng.bit_generator.state, "learner": self.learner.state(),
+                 "torch_rng": torch.get_rng_state()}
+        if self.designs_ahead:  # the next episode's batch, designed before this checkpoint
+            state["ahead"] = _ahead_state(getattr(self, "_ahead", None))
+        return state
 
     def load_state(self, state):
         import torch
@@ -92,6 +97,7 @@ class LearningAlgorithm(Algorithm):
         torch.set_rng_state(state["torch_rng"])
         if self.overlaps_learning:  # a checkpoint is taken with the two nets alike
             self.designer.load_state_dict(self.learner.net.state_dict())
+        self._ahead = _ahead_from(state.get("ahead"))
 
     def progress(self) -> dict:
         return {"eps": self._eps[0]}
@@ -186,3 +192,74 @@ class LearningAlgorithm(Algorithm):
             raise result["error"]
         self.designer.load_state_dict(self.learner.net.state_dict())
         return result.get("loss")
+
+    # -- designing the next episode beside this one's evaluation (``design_ahead``) ---------
+    @property
+    def designs_ahead(self) -> bool:
+        return bool(getattr(self.config, "design_ahead", False))
+
+    def design_batch(self, episode: int) -> list[Proposal]:
+        """The design phase itself (what ``propose_batch`` runs when nothing was designed
+        ahead); an algorithm that designs ahead implements it."""
+        raise NotImplementedError
+
+    def designed_ahead(self, episode: int) -> list[Proposal] | None:
+        """The batch designed for ``episode`` during the episode before (or restored with the
+        checkpoint that followed it), handed out once; None where there is none."""
+        ahead, self._ahead = getattr(self, "_ahead", None), None
+        if ahead is None or ahead[0] != episode:
+            return None
+        return ahead[1]
+
+    def start_design_ahead(self, episode: int) -> None:
+        """Design ``episode``'s batch in a thread while the driver evaluates the one before;
+        the driver waits for it (:meth:`finish_design_ahead`) before it observes, so the
+        design phase never sees the running episode's results or its learning, whatever
+        the thread's timing, and a run stays a function of its seed."""
+        self.finish_design_ahead()
+        result: dict = {}
+
+        def work():
+            start = time.perf_counter()
+            try:
+                result["proposals"] = self.design_batch(episode)
+            except BaseException as exc:  # noqa: BLE001 - re-raised by finish_design_ahead
+                result["error"] = exc
+            result["seconds"] = time.perf_counter() - start
+
+        thread = threading.Thread(target=work, name="moghs-design", daemon=True)
+        self._designing = (episode, thread, result)
+        thread.start()
+
+    def finish_design_ahead(self) -> float:
+        """Wait for the design thread (if any) and keep its batch for ``propose_batch``; the
+        seconds it designed for (0.0 where none ran)."""
+        pending = getattr(self, "_designing", None)
+        if pending is None:
+            return 0.0
+        episode, thread, result = pending
+        thread.join()
+        self._designing = None
+        if "error" in result:
+            raise result["error"]
+        self._ahead = (episode, result["proposals"])
+        return result["seconds"]
+
+
+def _ahead_state(ahead) -> dict | None:
+    """A batch designed ahead as checkpoint data (plain values, see search/checkpoint.py)."""
+    if ahead is None:
+        return None
+    episode, proposals = ahead
+    return {"episode": episode,
+            "proposals": [{"key": p.request.key, "rules": list(p.request.rules),
+                           "seeds": list(p.request.seeds), "info": p.info, "path": list(p.path)}
+                          for p in proposals]}
+
+
+def _ahead_from(data) -> tuple[int, list[Proposal]] | None:
+    if data is None:
+        return None
+    return int(data["episode"]), [
+        Proposal(EvalRequest(p["key"], tuple(p["rules"]), tuple(p["seeds"])), p["info"],
+                 list(p["path"])) for p in data["proposals"]]

@@ -54,6 +54,14 @@ the next episode's design and evaluation (:meth:`LearningAlgorithm.start_learnin
 by the driver after the checkpoint), and the design phase asks :attr:`designer`, a copy of
 the network that lags one learning phase behind. On a cluster an episode then takes about
 design + max(evaluation, learning) instead of their sum.
+
+Designing ahead (``design_ahead``): episode e + 1's batch is designed in a thread while e's
+is evaluated (:meth:`LearningAlgorithm.start_design_ahead`), and e is observed once both
+are done; so e + 1 sees neither e's results (its DAG values, its invalid marks) nor e's
+learning, and e's checkpoint holds e + 1's batch. On a cluster an episode then takes about
+max(evaluation, design) + learning. The design thread is pure Python and holds the GIL
+most of the time, so beside ``overlap_learning``'s thread on a driver with few cores the
+two slow each other down (measured on 2 cores in benchmarks/ray_scaling.py).
 """
 
 from __future__ import annotations
@@ -139,6 +147,10 @@ class MOGHS(LearningAlgorithm):
         return RolloutHooks(child_filter, on_expand, on_transition, on_fail, lambda: dag.exhausted)
 
     def propose_batch(self, episode: int) -> list[Proposal]:
+        ahead = self.designed_ahead(episode)
+        return ahead if ahead is not None else self.design_batch(episode)
+
+    def design_batch(self, episode: int) -> list[Proposal]:
         c = self.config
         eps, eps_sample = self._eps = schedules(c, episode)
         if c.design_workers:
