@@ -89,3 +89,19 @@ def run_fresh(settings, recorder=None, stop_after=None, wrap=None):
     finally:
         evaluator.close()
     return algo, recorder
+
+
+def killed_inside_a_batch(settings):
+    """A B = 4 run (at least 4 episodes) as it resumes after being killed inside episode 2,
+    with slots 0 and 3 committed and 1 and 2 not: the recorder of the resumed run."""
+    from moghs.search import MemoryRecorder
+    recorder = MemoryRecorder()
+    run_fresh(settings, recorder=recorder, stop_after=2)
+    checkpoint = recorder.checkpoint
+    run_fresh(settings, recorder=recorder, stop_after=1)  # episode 2, all slots
+    del recorder.records[2], recorder.infos[2], recorder.timings[2]
+    recorder.checkpoint = checkpoint
+    for slot in (1, 2):
+        del recorder.evals[2, slot]
+    run_fresh(settings, recorder=recorder)
+    return recorder

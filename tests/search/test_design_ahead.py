@@ -17,6 +17,7 @@ from moghs.config import ConfigError, with_overrides
 from moghs.search import MemoryRecorder, build, run_search
 from moghs.search.config import MOGHSConfig
 
+from conftest import killed_inside_a_batch
 from test_batch import B, comparable, evaluated, run_fresh, settings_for  # (this folder is on sys.path)
 
 EPISODES = 4  # settings_for("moghs") runs 4 episodes of B = 4
@@ -75,6 +76,15 @@ def test_each_episode_is_designed_before_the_one_before_is_observed():
     assert all(recorder.timings[e]["design_ahead"] >= 0 for e in range(EPISODES - 1))
 
 
+_straight: dict = {}
+
+
+def straight_for(overlap: bool):
+    if overlap not in _straight:
+        _straight[overlap] = run_fresh(ahead(overlap_learning=overlap))[1]
+    return _straight[overlap]
+
+
 @pytest.mark.parametrize("overlap", [False, True], ids=["alone", "with overlap_learning"])
 def test_stopping_between_episodes_resumes_to_the_uninterrupted_run(overlap):
     settings = ahead(overlap_learning=overlap)
@@ -87,25 +97,8 @@ def test_stopping_between_episodes_resumes_to_the_uninterrupted_run(overlap):
     assert comparable(recorder.records) == comparable(straight.records)
 
 
-_straight: dict = {}
-
-
-def straight_for(overlap: bool):
-    if overlap not in _straight:
-        _straight[overlap] = run_fresh(ahead(overlap_learning=overlap))[1]
-    return _straight[overlap]
-
-
 def test_a_run_killed_inside_a_batch_resumes_to_the_uninterrupted_run(straight_ahead):
-    recorder = MemoryRecorder()
-    run_fresh(ahead(), recorder=recorder, stop_after=2)
-    checkpoint = recorder.checkpoint
-    run_fresh(ahead(), recorder=recorder, stop_after=1)  # episode 2, all slots
-    del recorder.records[2], recorder.infos[2], recorder.timings[2]
-    recorder.checkpoint = checkpoint  # killed with slots 0 and 3 of episode 2 committed
-    for slot in (1, 2):
-        del recorder.evals[2, slot]
-    run_fresh(ahead(), recorder=recorder)
+    recorder = killed_inside_a_batch(ahead())
     assert evaluated(recorder) == evaluated(straight_ahead)
     assert comparable(recorder.records) == comparable(straight_ahead.records)
 

@@ -17,6 +17,7 @@ from moghs.config import ConfigError, with_overrides
 from moghs.search import MemoryRecorder, build, run_search
 from moghs.search.config import MOGHSConfig
 
+from conftest import killed_inside_a_batch
 from test_batch import B, comparable, evaluated, run_fresh, settings_for  # (this folder is on sys.path)
 
 EPISODES = 4  # settings_for("moghs") runs 4 episodes of B = 4
@@ -54,15 +55,7 @@ def test_stopping_between_episodes_resumes_to_the_uninterrupted_run(straight_ove
 
 
 def test_a_run_killed_inside_a_batch_resumes_to_the_uninterrupted_run(straight_overlapped):
-    recorder = MemoryRecorder()
-    run_fresh(overlapped(), recorder=recorder, stop_after=2)
-    checkpoint = recorder.checkpoint
-    run_fresh(overlapped(), recorder=recorder, stop_after=1)  # episode 2, all slots
-    del recorder.records[2], recorder.infos[2], recorder.timings[2]
-    recorder.checkpoint = checkpoint  # killed with slots 0 and 3 of episode 2 committed
-    for slot in (1, 2):
-        del recorder.evals[2, slot]
-    run_fresh(overlapped(), recorder=recorder)
+    recorder = killed_inside_a_batch(overlapped())
     assert evaluated(recorder) == evaluated(straight_overlapped)
     assert comparable(recorder.records) == comparable(straight_overlapped.records)
 
