@@ -56,13 +56,19 @@ median, as in the second table. This takes minutes: 64 late slots one after anot
     python benchmarks/ray_scaling.py [--cpus 4,16,64] [--sleep 2] [--episodes 3]
                                      [--presets paper,fast,quick,tiny] [--no-projection]
                                      [--design-from RUN ...] [--design-workers W]
-                                     [--overlap-learning] [--forked-from RUN]
+                                     [--overlap-learning] [--design-ahead]
+                                     [--forked-from RUN]
 
 ``--design-workers W`` runs (1) with MOGHS's forked slots (``design_workers = W``; see
 benchmarks/design_workers.py for what they save in a long search), ``--overlap-learning``
 with each episode's learning beside the next episode (``overlap_learning``): then an
 episode takes about design + max(evaluation, learning) instead of the sum, and the
-``learn s`` column is what the driver still waits for.
+``learn s`` column is what the driver still waits for; ``--design-ahead`` with each
+episode's batch designed while the one before evaluates (``design_ahead``): the ``design
+s`` column is then what the driver still waits for, and the thread's own seconds follow
+the row. The second table's ``ahead`` columns project the same long search designed
+ahead: an episode is the longer of the evaluation (+ Ray's part) and the B slots' design,
+then the learning, since the driver designs on a core of its own while Ray evaluates.
 
 A quick check: ``--cpus 4 --episodes 2 --presets tiny``. N = 64 starts 64 worker
 processes; on a small machine run it for a few episodes only.
@@ -115,7 +121,9 @@ def recorded_phases(run: Path) -> tuple[float, float, int, int]:
         store.close()
     if not timings:
         raise SystemExit(f"{run}: no episodes recorded yet")
-    return (statistics.median(t["design"] for t in timings) / batch,
+    # a run that designed ahead (design_ahead) recorded the thread's seconds apart from the
+    # driver's wait: the work is the thread's
+    return (statistics.median(t.get("design_ahead", t["design"]) for t in timings) / batch,
             statistics.median(t["learn"] for t in timings), batch, len(timings))
 
 
@@ -180,7 +188,7 @@ def warm_up(executor, n: int, sleep: float = 1.0, slack: float = 0.1, rounds: in
 
 
 def scaling(n: int, sleep: float, episodes: int, seed: int, design_workers: int = 0,
-            overlap: bool = False) -> dict:
+            overlap: bool = False, ahead: bool = False) -> dict:
     ray = import_ray()
     ray.init(num_cpus=n, include_dashboard=False, logging_level=logging.WARNING,
              log_to_driver=False)
@@ -190,7 +198,8 @@ def scaling(n: int, sleep: float, episodes: int, seed: int, design_workers: int 
         settings = SearchSettings(algo="moghs", tasks=["mock_a", "mock_b"], episodes=PAPER_EPISODES,
                                   seed=seed, evaluator="mock", batch=n,
                                   algo_overrides=dict(PAPER, design_workers=design_workers,
-                                                      overlap_learning=overlap))
+                                                      overlap_learning=overlap,
+                                                      design_ahead=ahead))
         algo, _ = build(settings)
         evaluator = SleepingEvaluator(settings.tasks, executor, sleep, f"scaling-{n}")
         recorder = MemoryRecorder()
@@ -208,6 +217,7 @@ def scaling(n: int, sleep: float, episodes: int, seed: int, design_workers: int 
     return dict(n=n, wall=wall, per_eval=per_eval, ideal=sleep / n,
                 efficiency=(sleep / n) / per_eval,
                 design=statistics.median(t["design"] for t in timed),
+                design_ahead=statistics.median(t.get("design_ahead", 0.0) for t in timed),
                 evaluate=statistics.median(t["evaluate"] for t in timed),
                 learn=statistics.median(t["learn"] for t in timed), driver=driver,
                 warm_rounds=warm_rounds)
@@ -247,6 +257,9 @@ def main(argv=None) -> int:
     p.add_argument("--overlap-learning", action="store_true",
                    help="MOGHS overlap_learning: each episode learns while the next designs "
                         "and evaluates")
+    p.add_argument("--design-ahead", action="store_true",
+                   help="MOGHS design_ahead: each episode's batch is designed while the one "
+                        "before evaluates")
     p.add_argument("--no-projection", action="store_true")
     p.add_argument("--design-from", type=Path, nargs="+", default=REAL_RUNS,
                    help="batched runs whose recorded design and learning seconds give the "
@@ -266,7 +279,8 @@ def main(argv=None) -> int:
     from moghs.machine import describe as describe_machine
     print(f"machine: {describe_machine()}; "
           f"ray {ray.__version__}; MOGHS at the paper's hyper-parameters, design_workers "
-          f"{args.design_workers}, overlap_learning {args.overlap_learning}; sleep {args.sleep} s "
+          f"{args.design_workers}, overlap_learning {args.overlap_learning}, design_ahead "
+          f"{args.design_ahead}; sleep {args.sleep} s "
           f"per evaluation; {args.episodes} timed episodes after 1 warm-up")
     print(f"{'N=B':>5} {'wall s':>8} {'s/eval':>8} {'ideal':>8} {'effic.':>7} {'target':>9} "
           f"{'design s':>9} {'evaluate s':>11} {'(driver)':>9} {'learn s':>8} {'eval eff.':>9} "
@@ -274,7 +288,7 @@ def main(argv=None) -> int:
     rows = []
     for n in cpus:
         r = scaling(n, args.sleep, args.episodes, args.seed, args.design_workers,
-                    args.overlap_learning)
+                    args.overlap_learning, args.design_ahead)
         rows.append(r)
         target = TARGETS.get(n)
         mark = "" if target is None else f">={target}" + (" ok" if r["efficiency"] >= target
@@ -284,7 +298,9 @@ def main(argv=None) -> int:
         print(f"{n:>5} {r['wall']:>8.2f} {r['per_eval']:>8.4f} {r['ideal']:>8.4f} "
               f"{r['efficiency']:>7.3f} {mark:>9} {r['design']:>9.3f} {r['evaluate']:>11.3f} "
               f"{r['driver']:>9.3f} {r['learn']:>8.3f} {args.sleep / r['evaluate']:>9.3f} "
-              f"{needs:>8.1f}   (warm-up: {r['warm_rounds']} rounds)",
+              f"{needs:>8.1f}   (warm-up: {r['warm_rounds']} rounds"
+              + (f"; designed ahead {r['design_ahead']:.3f} s" if args.design_ahead else "")
+              + ")",
               flush=True)
     if args.no_projection:
         return 0
@@ -365,18 +381,28 @@ def second_projection(run, timings, b, episodes, ray_part, slot, learn, run_b,
     print(f"projection with a long search's driver: {run} (B = {run_b}, "
           f"{run_episodes} episodes) recorded (medians) {slot:.2f} s of design per "
           f"slot and {learn:.2f} s of learning per episode; per episode: one evaluation + Ray's part "
-          f"{ray_part:.2f} s + {b} design slots {design:.1f} s + learning {learn:.2f} s")
-    driver_table(timings, episodes, ray_part, design + learn)
+          f"{ray_part:.2f} s + {b} design slots {design:.1f} s + learning {learn:.2f} s; "
+          f"designed ahead (design_ahead): the longer of the evaluation + Ray's part and the "
+          f"design, + learning")
+    driver_table(timings, episodes, ray_part, design + learn, design, learn)
 
 
-def driver_table(timings, episodes, ray_part, driver) -> None:
-    """Per preset: an episode is one evaluation + Ray's part + the driver's seconds."""
+def driver_table(timings, episodes, ray_part, driver, design=None, learn=None) -> None:
+    """Per preset: an episode is one evaluation + Ray's part + the driver's seconds; with
+    ``design`` and ``learn`` also designed ahead (MOGHS ``design_ahead``: the next batch's
+    design phase beside this one's evaluation, on a driver core of its own)."""
+    ahead = design is not None
     print(f"{'preset':>8} {'eval s':>8} {'episode s':>10} {f'{PAPER_EPISODES} evals':>12} "
-          f"{'driver share':>13} {'paper':>6}")
+          f"{'driver share':>13}" + (f" {'ahead s':>8} {'ahead':>9}" if ahead else "")
+          + f" {'paper':>6}")
     for name, (seconds, _) in timings.items():
         episode = seconds + ray_part + driver
-        print(f"{name:>8} {seconds:>8.2f} {episode:>10.2f} {episodes * episode / 3600:>10.3f} h "
-              f"{driver / episode:>12.1%} {PAPER_HOURS:>5.0f} h")
+        row = (f"{name:>8} {seconds:>8.2f} {episode:>10.2f} {episodes * episode / 3600:>10.3f} h "
+               f"{driver / episode:>12.1%}")
+        if ahead:
+            overlapped = max(seconds + ray_part, design) + learn
+            row += f" {overlapped:>8.2f} {episodes * overlapped / 3600:>7.3f} h"
+        print(row + f" {PAPER_HOURS:>5.0f} h")
 
 
 if __name__ == "__main__":
