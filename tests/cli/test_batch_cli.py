@@ -133,6 +133,10 @@ def test_a_run_that_designs_ahead_shows_it_and_resumes_from_the_command_line(cap
     line = next(x for x in out.splitlines() if x.startswith("time"))
     assert "(designed ahead beside the evaluations: " in line
     assert "design is what the driver waited for)" in line
+    code, out, err = run(capsys, "runs", "show", in_tmp_dir / "straight", "--json")
+    seconds = json.loads(out)["seconds"]
+    assert seconds["design_ahead"] > 0 and set(seconds) == {"design", "evaluate", "learn",
+                                                            "design_ahead"}
     settings = SearchSettings.from_json(RunStore.open(in_tmp_dir / "straight",
                                                       readonly=True).settings)
     assert settings.algorithm_config().design_ahead is True

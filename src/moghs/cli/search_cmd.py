@@ -327,6 +327,9 @@ def run_show_cmd(args) -> int:
     hv = hypervolume(points) if len(points) else 0.0
     infos = store.episode_infos()
     secs = {k: float(np.sum([t.get(k, 0.0) for _, _, t in infos])) for k in ("design", "evaluate", "learn")}
+    ahead = sum(t.get("design_ahead", 0.0) for _, _, t in infos)
+    if ahead:  # the design thread's own seconds (design_ahead), beside the driver's wait
+        secs["design_ahead"] = float(ahead)
     learning = _batch_learning(store, settings)
     if args.json:
         print_json({"run": str(store.path), "settings": settings, "episodes_done": done,
@@ -356,7 +359,6 @@ def run_show_cmd(args) -> int:
     print(f"progress   {done} / {settings['episodes']} episodes ({state}{per})")
     if learning:
         print(f"learning   {learning[1]}")
-    ahead = sum(t.get("design_ahead", 0.0) for _, _, t in infos)
     aside = (f" (designed ahead beside the evaluations: {ahead:.1f} s; design is what the "
              "driver waited for)" if ahead else "")
     print(f"time       design {secs['design']:.1f} s, evaluation {secs['evaluate']:.1f} s, "
