@@ -326,10 +326,11 @@ def run_show_cmd(args) -> int:
     points = np.array([m[2] for m in members]) if members else np.zeros((0, len(settings["tasks"])))
     hv = hypervolume(points) if len(points) else 0.0
     infos = store.episode_infos()
-    secs = {k: float(np.sum([t.get(k, 0.0) for _, _, t in infos])) for k in ("design", "evaluate", "learn")}
-    ahead = sum(t.get("design_ahead", 0.0) for _, _, t in infos)
-    if ahead:  # the design thread's own seconds (design_ahead), beside the driver's wait
-        secs["design_ahead"] = float(ahead)
+    secs = {k: float(np.sum([t.get(k, 0.0) for _, _, t in infos]))
+            for k in ("design", "evaluate", "learn", "design_ahead")}
+    ahead = secs.pop("design_ahead")  # the design thread's own seconds, beside the driver's wait
+    if ahead:
+        secs["design_ahead"] = ahead
     learning = _batch_learning(store, settings)
     if args.json:
         print_json({"run": str(store.path), "settings": settings, "episodes_done": done,

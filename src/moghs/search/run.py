@@ -280,8 +280,7 @@ def _episodes(algo, evaluator, recorder, archive, checkpoint_every, on_progress,
         eval_seconds += seconds
         t2 = time.perf_counter()
         designed = algo.finish_design_ahead() if designing else None
-        waited = time.perf_counter() - t2
-        t2 += waited
+        t_ahead = time.perf_counter()  # after the wait for the next batch's design (if any)
         for proposal, outcome in zip(proposals, outcomes):
             archive.insert(proposal.request.key, list(proposal.request.rules),
                            outcome.vector(invalid))
@@ -292,7 +291,7 @@ def _episodes(algo, evaluator, recorder, archive, checkpoint_every, on_progress,
         checkpoint = None
         if checkpoint_every > 0 and ((episode + 1) % checkpoint_every == 0 or last):
             checkpoint = ckpt.encode(algo.state())
-        timings = {"design": t1 - t0 + waited, "evaluate": t2 - waited - t1, "learn": t3 - t2}
+        timings = {"design": t1 - t0 + t_ahead - t2, "evaluate": t2 - t1, "learn": t3 - t_ahead}
         if designed is not None:
             timings["design_ahead"] = designed
         recorder.record_episode(episode, episode_info(proposals), record, timings, checkpoint,

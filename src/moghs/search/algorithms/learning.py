@@ -168,30 +168,17 @@ class LearningAlgorithm(Algorithm):
         it had, so nothing the next episode does depends on how far the thread got."""
         self.finish_learning()
         batches = self.learning_batches()
-        result: dict = {}
-
-        def work():
-            try:
-                result["loss"] = self.train(batches)
-            except BaseException as exc:  # noqa: BLE001 - re-raised by finish_learning
-                result["error"] = exc
-
-        thread = threading.Thread(target=work, name="moghs-learning", daemon=True)
-        self._learning = (thread, result)
-        thread.start()
+        self._learning = _Background("moghs-learning", lambda: self.train(batches))
 
     def finish_learning(self) -> float | None:
         """Wait for the learning thread (if any); give the designer its weights; the loss."""
         pending = getattr(self, "_learning", None)
         if pending is None:
             return None
-        thread, result = pending
-        thread.join()
         self._learning = None
-        if "error" in result:
-            raise result["error"]
+        loss = pending.join()
         self.designer.load_state_dict(self.learner.net.state_dict())
-        return result.get("loss")
+        return loss
 
     # -- designing the next episode beside this one's evaluation (``design_ahead``) ---------
     @property
@@ -217,19 +204,8 @@ class LearningAlgorithm(Algorithm):
         design phase never sees the running episode's results or its learning, whatever
         the thread's timing, and a run stays a function of its seed."""
         self.finish_design_ahead()
-        result: dict = {}
-
-        def work():
-            start = time.perf_counter()
-            try:
-                result["proposals"] = self.design_batch(episode)
-            except BaseException as exc:  # noqa: BLE001 - re-raised by finish_design_ahead
-                result["error"] = exc
-            result["seconds"] = time.perf_counter() - start
-
-        thread = threading.Thread(target=work, name="moghs-design", daemon=True)
-        self._designing = (episode, thread, result)
-        thread.start()
+        self._designing = (episode, _Background("moghs-design",
+                                                lambda: self.design_batch(episode)))
 
     def finish_design_ahead(self) -> float:
         """Wait for the design thread (if any) and keep its batch for ``propose_batch``; the
@@ -237,13 +213,36 @@ class LearningAlgorithm(Algorithm):
         pending = getattr(self, "_designing", None)
         if pending is None:
             return 0.0
-        episode, thread, result = pending
-        thread.join()
+        episode, work = pending
         self._designing = None
-        if "error" in result:
-            raise result["error"]
-        self._ahead = (episode, result["proposals"])
-        return result["seconds"]
+        self._ahead = (episode, work.join())
+        return work.seconds
+
+
+class _Background:
+    """A call in a daemon thread, started at once: :meth:`join` waits for it and returns
+    its value or raises its error; ``seconds`` is how long it ran."""
+
+    def __init__(self, name: str, call):
+        self._result: dict = {}
+        self.seconds = 0.0
+
+        def work():
+            start = time.perf_counter()
+            try:
+                self._result["value"] = call()
+            except BaseException as exc:  # noqa: BLE001 - re-raised by join
+                self._result["error"] = exc
+            self.seconds = time.perf_counter() - start
+
+        self._thread = threading.Thread(target=work, name=name, daemon=True)
+        self._thread.start()
+
+    def join(self):
+        self._thread.join()
+        if "error" in self._result:
+            raise self._result["error"]
+        return self._result["value"]
 
 
 def _ahead_state(ahead) -> dict | None:
