@@ -15,6 +15,12 @@ Targets (spec search.md §7): design phase <= 0.5 s and learning phase <= 2.5 s 
 episode. Both depend on the machine, so the core count is printed with them.
 The default run takes a while (200 episodes of ~2 s learning each); for a quick
 check use ``--episodes-before 20 --measure 5``.
+
+``--padding R`` then times one more learning phase of the final search state R times
+each way, alternating, on the same batches from the same weights: with the designs
+padded in size groups (``moghs.heuristic.features.size_groups``, what learning does) and
+padded as one batch to its largest graph (what it did before). It prints both medians
+and their ratio, measured in the same process, so that a shared machine's drift cancels.
 """
 
 from __future__ import annotations
@@ -61,6 +67,9 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=0, help="torch threads (default 0: all cores)")
     p.add_argument("--progress", action="store_true", help="print a line per episode")
+    p.add_argument("--padding", type=int, default=0, metavar="R",
+                   help="then time a learning phase R times with size-grouped and with "
+                        "one-batch padding (default 0: not)")
     args = p.parse_args(argv)
     if args.episodes_before < 0 or args.measure < 1:
         p.error("--episodes-before must be >= 0 and --measure >= 1")
@@ -123,7 +132,46 @@ def main(argv=None) -> int:
     if 16 not in ks:
         print("  (no K=16 episode measured: epsilon is still near 1; measure after more "
               "warm-up episodes)")
+    if args.padding:
+        padding_comparison(algo, args.padding)
     return 0
+
+
+def padding_comparison(algo, repeats: int) -> None:
+    """One learning phase on the same batches from the same weights, with designs padded in
+    size groups and as one batch, alternating; medians and their ratio."""
+    import copy
+
+    import numpy as np
+
+    import moghs.heuristic.universal as universal
+    net, opt = algo.learner.net, algo.learner.opt
+    weights, moments = copy.deepcopy(net.state_dict()), copy.deepcopy(opt.state_dict())
+    batches = algo.learning_batches()
+    grouped = universal.size_groups
+    ways = {"size groups": grouped, "one batch": lambda sizes, *a, **k: [np.arange(len(sizes))]}
+    seconds = {name: [] for name in ways}
+    try:
+        for _ in range(repeats):
+            for name, groups in ways.items():
+                universal.size_groups = groups
+                net.load_state_dict(weights)
+                opt.load_state_dict(moments)
+                start = time.perf_counter()
+                algo.train(batches)
+                seconds[name].append(time.perf_counter() - start)
+    finally:
+        universal.size_groups = grouped
+        net.load_state_dict(weights)
+        opt.load_state_dict(moments)
+    sizes = sorted(len(e[0]) for e in batches[0][0]) if batches else []
+    print(f"padding: {len(batches)} steps of {len(sizes)} designs of {sizes[:1]}-{sizes[-1:]} "
+          f"links, {repeats} times each way")
+    med = {name: statistics.median(t) for name, t in seconds.items()}
+    for name, t in seconds.items():
+        print(f"  {name:11s} median {med[name]:7.3f} s per learning phase "
+              f"({', '.join(f'{x:.2f}' for x in t)})")
+    print(f"  one batch / size groups: {med['one batch'] / med['size groups']:.3f}")
 
 
 if __name__ == "__main__":

@@ -276,3 +276,41 @@ def test_pad_batch_shapes_and_weights(encoder, grammar):
         pad_batch(encs, w[:2])
     with pytest.raises(ValueError):
         pad_batch([])
+
+
+def _padded_rows(sizes, groups, per_design):
+    return sum(len(g) * per_design * max(sizes[i] for i in g) for g in groups)
+
+
+def test_size_groups_partition_in_size_order():
+    sizes = [5, 31, 30, 6, 12, 12, 29]
+    groups = fx.size_groups(sizes, rows_per_design=10)
+    assert sorted(np.concatenate(groups).tolist()) == list(range(len(sizes)))
+    flat = [sizes[i] for g in groups for i in g]
+    assert flat == sorted(sizes)  # contiguous runs of increasing size
+    assert len(groups) > 1
+    # padding each group to its own largest saves rows over one padded batch
+    assert _padded_rows(sizes, groups, 10) < _padded_rows(sizes, [range(len(sizes))], 10)
+
+
+def test_size_groups_do_not_split_when_it_does_not_pay():
+    assert [g.tolist() for g in fx.size_groups([5, 31, 30, 6], rows_per_design=1)] == [[0, 3, 2, 1]]
+    assert [g.tolist() for g in fx.size_groups([7, 7, 7], rows_per_design=100)] == [[0, 1, 2]]
+    assert fx.size_groups([]) == []
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_size_groups_are_optimal(seed):
+    """Against brute force over every split of the sorted sizes into at most 3 runs."""
+    import itertools
+    rng = np.random.default_rng(seed)
+    sizes = rng.integers(1, 40, size=9).tolist()
+    groups = fx.size_groups(sizes, rows_per_design=10, max_groups=3, overhead=50)
+    order = np.argsort(sizes, kind="stable")
+
+    def cost(parts):
+        return sum(50 + _padded_rows(sizes, [p], 10) for p in parts)
+
+    best = min(cost(np.split(order, list(cuts)))
+               for k in range(3) for cuts in itertools.combinations(range(1, 9), k))
+    assert cost(groups) == best

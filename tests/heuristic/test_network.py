@@ -208,3 +208,19 @@ def test_conditioned_forward_equals_appended_features():
     torch.testing.assert_close(out2, net(xw2, aw2, mw2), atol=1e-6, rtol=1e-5)
     with pytest.raises(ValueError):
         net(x, adj, mask, cond=w)  # 7 rows for 4 designs and no index
+
+
+def test_level1_then_upper_is_forward():
+    """Level 1 of two groups padded apart, joined, then the rest: the values of one batch."""
+    torch.manual_seed(0)
+    gen = torch.Generator().manual_seed(7)
+    net = GraphHeuristic(43, 2)
+    small = [random_tree(n, 41, gen) for n in (2, 4)]
+    large = [random_tree(n, 41, gen) for n in (17, 25)]
+    w = torch.rand(4 * 3, 2, generator=gen)
+    x, adj, mask = pad_batch(small + large)
+    whole = net(x, adj, mask, cond=w, repeat=3)
+    parts = [net.level1(*pad_batch(g), cond=c, repeat=3) for g, c in ((small, w[:6]), (large, w[6:]))]
+    joined = net.upper(torch.cat([p[0] for p in parts]), torch.cat([p[1] for p in parts]))
+    torch.testing.assert_close(joined, whole, atol=1e-6, rtol=1e-5)
+    assert parts[0][0].shape == (6, net.c1, 3 * net.hidden)

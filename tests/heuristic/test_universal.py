@@ -194,3 +194,53 @@ def test_repeat_equals_index(encoder, graphs):
     V.factored = True
     with pytest.raises(ValueError):
         V.predict(graphs, w, index=index, repeat=3)
+
+
+def test_grouped_padding_equals_one_padded_batch(encoder, graphs, monkeypatch):
+    """Designs padded in size groups give one padded batch's values and gradients."""
+    import moghs.heuristic.universal as universal
+    torch.manual_seed(0)
+    V = UniversalHeuristic(encoder, 2)
+    rng = np.random.default_rng(0)
+    w = rng.dirichlet(np.ones(2), size=4).astype(np.float32)
+    targets = rng.normal(size=(len(graphs), 4, 2)).astype(np.float32)
+    index = [6, 0, 0, 3, 1, 5, 2, 2, 4]
+    wi = rng.dirichlet(np.ones(2), size=len(index)).astype(np.float32)
+    calls = []
+    real = universal.size_groups
+
+    def spy(sizes, per_design, *a, **k):
+        groups = real(sizes, per_design, 4, 0)  # split wherever it saves a padded row
+        calls.append(len(groups))
+        return groups
+
+    def run(split):
+        monkeypatch.setattr(universal, "size_groups", spy if split else
+                            (lambda sizes, *a, **k: [np.arange(len(sizes))]))
+        V.zero_grad()
+        loss = V.loss_grid(graphs, w, targets)
+        loss.backward()
+        grads = [p.grad.clone() for p in V.parameters()]
+        return (loss.detach(), grads, V.predict(graphs, w[0]), V.predict(graphs, wi, index=index),
+                V.predict(graphs, wi[:len(graphs)]))
+
+    one, grouped = run(False), run(True)
+    assert calls and min(calls) > 1
+    torch.testing.assert_close(grouped[0], one[0], atol=1e-6, rtol=1e-5)
+    for a, b in zip(grouped[1], one[1]):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4)
+    for a, b in zip(grouped[2:], one[2:]):
+        np.testing.assert_allclose(a, b, atol=1e-6)
+
+
+def test_scalar_grouped_padding(encoder, graphs, monkeypatch):
+    import moghs.heuristic.universal as universal
+    torch.manual_seed(0)
+    S = ScalarHeuristic(encoder)
+    one = S.predict(graphs)
+    # every design padded alone
+    monkeypatch.setattr(universal, "size_groups",
+                        lambda sizes, *a, **k: [np.array([i]) for i in np.argsort(sizes)])
+    np.testing.assert_allclose(S.predict(graphs), one, atol=1e-6)
+    np.testing.assert_allclose(S(graphs, index=[2, 2, 0])[:, 0].detach().numpy(), one[[2, 2, 0]],
+                               atol=1e-6)

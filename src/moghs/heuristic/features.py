@@ -275,3 +275,43 @@ def pad_batch(encodings: Sequence[Encoding], weights: np.ndarray | torch.Tensor 
         if m:
             x[i, :n, f:] = w[i]
     return torch.from_numpy(x), torch.from_numpy(adj), torch.from_numpy(mask)
+
+
+def size_groups(sizes: Sequence[int], rows_per_design: int = 1, max_groups: int = 4,
+                overhead: int = 300) -> list[np.ndarray]:
+    """Designs grouped by graph size so that each group is padded only to its own largest.
+
+    A batch padded to its largest graph spends level 1 of the network on padding rows:
+    in a learning batch of the pool, graphs of 5 to 31 links are all padded to 31. The
+    groups are contiguous runs of the sizes in increasing order (ties in input order),
+    chosen to minimise the padded node rows, ``rows_per_design`` per design, plus
+    ``overhead`` rows per group (the fixed cost of running level 1 once more, about
+    1 ms on a laptop core). Returns the design indices of each group, smallest graphs
+    first; one group holding every design when splitting does not pay.
+    """
+    n = len(sizes)
+    if n == 0:
+        return []
+    order = np.argsort(np.asarray(sizes), kind="stable")
+    distinct, counts = np.unique(np.asarray(sizes), return_counts=True)
+    u = len(distinct)
+    before = np.concatenate([[0], np.cumsum(counts)])  # designs below each distinct size
+    inf = float("inf")
+    # best[g][j]: cheapest split of the j smallest distinct sizes into g groups
+    best = [[inf] * (u + 1) for _ in range(max_groups + 1)]
+    cut = [[0] * (u + 1) for _ in range(max_groups + 1)]
+    best[0][0] = 0.0
+    for g in range(1, max_groups + 1):
+        for j in range(1, u + 1):
+            for i in range(g - 1, j):
+                cost = (best[g - 1][i] + overhead
+                        + (before[j] - before[i]) * rows_per_design * int(distinct[j - 1]))
+                if cost < best[g][j]:
+                    best[g][j], cut[g][j] = cost, i
+    g = min(range(1, max_groups + 1), key=lambda k: (best[k][u], k))
+    groups, j = [], u
+    while g > 0:
+        i = cut[g][j]
+        groups.append(order[before[i]:before[j]])
+        j, g = i, g - 1
+    return groups[::-1]

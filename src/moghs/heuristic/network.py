@@ -25,6 +25,20 @@ their common input, and level-1 layers skip PyG's per-layer mask product
 them). ``forward_reference`` is the literal PyG composition; the two agree
 to float rounding (tests), and both are padding-invariant.
 
+Learning-step layout (the arithmetic of a learning phase is what a batched
+search's driver waits for): level 1 holds the r weight copies of a design
+side by side, ``[D, N, r, H]``, so a neighbourhood mean is one
+``[N, N] @ [N, r·H]`` product per design and the first pooling's ``A·S`` one
+per design too; level 2's two first layers, which read the same input, are
+one GEMM of their stacked weights, their neighbour part projected before it
+is averaged. :meth:`level1` and :meth:`upper` split the network at the first
+pooling, after which every design has C1 clusters, so designs padded apart
+(``UniversalHeuristic`` pads designs of similar size together) join there.
+These change the order of float sums, not the function: a learning run
+agrees with one made before them to rounding at first, and Adam's steps
+then carry the difference on, as they would a change of torch build or
+thread count.
+
 Conditioning (MOGHS's V(d, w)): the network's input is ``[X, w]`` on every
 real node. With self-loops every real node's neighbourhood mean of w is w
 itself, so the first SAGE layer of both level-1 blocks splits into a
@@ -83,6 +97,11 @@ def _bias(conv: DenseSAGEConv) -> Tensor | None:
     return b_rel if b_root is None else b_rel + b_root
 
 
+def _bias_vector(conv: DenseSAGEConv) -> Tensor:
+    b = _bias(conv)
+    return b if b is not None else conv.lin_rel.weight.new_zeros(conv.lin_rel.weight.size(0))
+
+
 def _sage(conv: DenseSAGEConv, x: Tensor, agg: Tensor, mask3: Tensor | None) -> Tensor:
     out = _two_linear(agg, x, conv.lin_rel.weight, conv.lin_root.weight, _bias(conv))
     if mask3 is not None:
@@ -104,6 +123,41 @@ def _pool(x: Tensor, adj: Tensor, s: Tensor, mask: Tensor | None, with_losses: b
         x, s = x * m, s * m
     st = s.transpose(1, 2)
     return torch.matmul(st, x), torch.matmul(torch.matmul(st, adj), s), None, None
+
+
+class _Rows:
+    """Which design each output row is, as groups of r rows that share one design.
+
+    ``repeat = r``: G = D groups (design-major rows). ``index``: one group per
+    row (r = 1), the design gathered. Neither: one group per design.
+    """
+
+    def __init__(self, d: int, index: Tensor | None, repeat: int | None):
+        if index is not None and repeat is not None:
+            raise ValueError("give index or repeat, not both")
+        self.index = index
+        self.r = 1 if repeat is None else repeat
+        self.count = index.numel() if index is not None else d * self.r
+
+    def per_group(self, t: Tensor) -> Tensor:
+        return t if self.index is None else t[self.index]
+
+
+def _pool_groups(x: Tensor, adj: Tensor, s: Tensor, mask: Tensor):
+    """``dense_diff_pool``'s X' and A' (no losses) for groups of pairs that share a graph:
+    ``x [G, N, r, W]``, ``s [G, N, r, C]``, ``adj [G, N, N]``, ``mask [G, N]`` give
+    ``[G·r, C, W]`` and ``[G·r, C, C]``, A·S as one product per group."""
+    g, n, r, c = s.shape
+    s = torch.softmax(s, dim=-1)
+    m = mask.view(g, n, 1, 1).to(x.dtype)
+    x, s = x * m, s * m
+    # per pair, as one batched product over G·r contiguous matrices (a strided batch makes
+    # bmm copy matrix by matrix, forwards and backwards)
+    st = s.permute(0, 2, 3, 1).reshape(g * r, c, n)
+    x_out = torch.bmm(st, x.transpose(1, 2).reshape(g * r, n, -1))  # [G·r, C, W]
+    adj_s = torch.matmul(adj, s.reshape(g, n, r * c)).view(g, n, r, c)
+    a_out = torch.bmm(st, adj_s.transpose(1, 2).reshape(g * r, n, c))  # [G·r, C, C]
+    return x_out, a_out
 
 
 class Block(nn.Module):
@@ -169,13 +223,12 @@ class GraphHeuristic(nn.Module):
         return sum(p.numel() for p in self.parameters())
 
     # -- level 1 ---------------------------------------------------------------
-    @staticmethod
-    def _level1_first(block: Block, x: Tensor, agg: Tensor, cond: Tensor | None,
-                      gather) -> Tensor:
-        """First SAGE layer of a level-1 block, computed per design, then gathered.
+    def _level1_first(self, block: Block, x: Tensor, agg: Tensor, cond: Tensor | None,
+                      rows: _Rows) -> Tensor:
+        """First SAGE layer of a level-1 block, computed per design, then laid out per pair.
 
         With ``cond`` the weight columns of the conditioning features act as
-        a per-row bias (their neighbourhood mean equals themselves).
+        a per-pair bias (their neighbourhood mean equals themselves).
         """
         conv = block.conv1
         f = x.size(-1)
@@ -184,10 +237,97 @@ class GraphHeuristic(nn.Module):
             pre = _two_linear(agg, x, w_rel, w_root, _bias(conv))
         else:
             pre = _two_linear(agg, x, w_rel[:, :f], w_root[:, :f], _bias(conv))
-        pre = gather(pre)
+        pre = rows.per_group(pre).unsqueeze(2)  # [G, N, 1, H]
         if cond is not None:
-            pre = pre + F.linear(cond, w_rel[:, f:] + w_root[:, f:]).unsqueeze(1)
+            bias = F.linear(cond, w_rel[:, f:] + w_root[:, f:])  # [G·r, H]
+            pre = pre + bias.view(pre.size(0), 1, rows.r, -1)
         return F.relu(pre)
+
+    @staticmethod
+    def _level1_tail(block: Block, x1: Tensor, adj_norm: Tensor) -> Tensor:
+        """Layers 2, 3 and the head of a level-1 block on ``x1 [G, N, r, H]``.
+
+        The r pairs of a group share its adjacency, so each neighbourhood mean
+        is one ``[N, N] @ [N, r·H]`` product per group instead of r small ones.
+        """
+        g, n, r, _ = x1.shape
+
+        def sage(conv: DenseSAGEConv, t: Tensor) -> Tensor:
+            agg = torch.matmul(adj_norm, t.reshape(g, n, -1)).view(g, n, r, t.size(-1))
+            return F.relu(_two_linear(agg, t, conv.lin_rel.weight, conv.lin_root.weight,
+                                      _bias(conv)))
+
+        x2 = sage(block.conv2, x1)
+        x3 = sage(block.conv3, x2)
+        h = torch.cat([x1, x2, x3], dim=-1)
+        return F.relu(block.lin(h)) if block.lin is not None else h
+
+    def level1(self, x: Tensor, adj: Tensor, mask: Tensor | None = None,
+               cond: Tensor | None = None, index: Tensor | None = None,
+               repeat: int | None = None, return_losses: bool = False):
+        """Level 1 and the first pooling: ``(X' [B, C1, 3·hid], A' [B, C1, C1])``, with the
+        pooling's link and entropy losses when asked (else None, None).
+
+        Arguments as :meth:`forward`. What follows the first pooling depends
+        only on X' and A', so groups of designs padded apart (``UniversalHeuristic``
+        pads designs of similar size together) can each run this, and
+        :meth:`upper` runs once on their rows joined.
+        """
+        if x.dim() == 2:
+            x = x.unsqueeze(0)
+            adj = adj.unsqueeze(0)
+            mask = None if mask is None else mask.unsqueeze(0)
+        expected = self.num_features - (0 if cond is None else cond.size(-1))
+        if x.size(-1) != expected:
+            raise ValueError(f"expected {expected} node features, got {x.size(-1)}")
+        d, n, _ = x.shape
+        if mask is None:
+            mask = torch.ones(d, n, dtype=torch.bool, device=x.device)
+        rows = _Rows(d, index, repeat)
+        if cond is not None and cond.size(0) != rows.count:
+            raise ValueError(f"cond has {cond.size(0)} rows for {rows.count} outputs")
+        adj_norm = _row_normalised(_add_self_loops(adj))
+        agg = torch.matmul(adj_norm, x)
+        adj_g, adj_norm_g, mask_g = rows.per_group(adj), rows.per_group(adj_norm), rows.per_group(mask)
+        s = self._level1_tail(self.gnn1_pool, self._level1_first(self.gnn1_pool, x, agg, cond, rows),
+                              adj_norm_g)
+        h = self._level1_tail(self.gnn1_embed,
+                              self._level1_first(self.gnn1_embed, x, agg, cond, rows), adj_norm_g)
+        if return_losses:  # PyG's pooling, on the pairs laid out one after another
+            g, r = h.size(0), rows.r
+            def pairs(t: Tensor) -> Tensor:
+                return t.unsqueeze(1).expand(g, r, *t.shape[1:]).reshape(g * r, *t.shape[1:])
+            return dense_diff_pool(h.transpose(1, 2).reshape(g * r, n, -1), pairs(adj_g),
+                                   s.transpose(1, 2).reshape(g * r, n, -1), pairs(mask_g))
+        return (*_pool_groups(h, adj_g, s, mask_g), None, None)
+
+    def upper(self, h: Tensor, a: Tensor) -> Tensor:
+        """Levels 2 and 3 and the readout, from the first pooling's ``X'`` and ``A'``."""
+        return self._upper(h, a, False)[0]
+
+    def _upper(self, h: Tensor, a: Tensor, with_losses: bool):
+        a_norm = _row_normalised(a)
+        s, h = self._level2_blocks(h, a_norm)
+        h, a, link, entropy = _pool(h, a, s, None, with_losses)
+        h = self.gnn3_embed(h, _row_normalised(a))
+        return self.lin2(F.relu(self.lin1(h.mean(dim=1)))), link, entropy
+
+    def _level2_blocks(self, h: Tensor, a_norm: Tensor) -> tuple[Tensor, Tensor]:
+        """The pool and embed blocks of level 2, whose first layers read the same input:
+        one GEMM of both layers' root weights and one of their neighbour weights, the
+        neighbour part projected before it is averaged (``A (H W) = (A H) W`` at 2·hid
+        columns instead of 3·hid)."""
+        pool, embed = self.gnn2_pool.conv1, self.gnn2_embed.conv1
+        w_rel = torch.cat([pool.lin_rel.weight, embed.lin_rel.weight])
+        w_root = torch.cat([pool.lin_root.weight, embed.lin_root.weight])
+        bias = torch.cat([_bias_vector(pool), _bias_vector(embed)])
+        shape, h2 = h.shape[:-1], h.reshape(-1, h.size(-1))
+        root = torch.addmm(bias, h2, w_root.t())
+        rel = torch.mm(h2, w_rel.t()).view(*shape, -1)
+        x1 = F.relu(torch.baddbmm(root.view(*shape, -1), a_norm, rel))
+        hid = pool.lin_rel.weight.size(0)
+        return (self.gnn2_pool.tail(x1[..., :hid], a_norm, None),
+                self.gnn2_embed.tail(x1[..., hid:], a_norm, None))
 
     def forward(self, x: Tensor, adj: Tensor, mask: Tensor | None = None,
                 cond: Tensor | None = None, index: Tensor | None = None,
@@ -209,53 +349,9 @@ class GraphHeuristic(nn.Module):
         are zero) and ``dense_diff_pool`` masks both X and S, so the result
         is the same while padding rows just carry unused values.
         """
-        if x.dim() == 2:
-            x = x.unsqueeze(0)
-            adj = adj.unsqueeze(0)
-            mask = None if mask is None else mask.unsqueeze(0)
-        expected = self.num_features - (0 if cond is None else cond.size(-1))
-        if x.size(-1) != expected:
-            raise ValueError(f"expected {expected} node features, got {x.size(-1)}")
-        d, n, _ = x.shape
-        if mask is None:
-            mask = torch.ones(d, n, dtype=torch.bool, device=x.device)
-        if index is not None and repeat is not None:
-            raise ValueError("give index or repeat, not both")
-        if repeat is not None:
-            def gather(t: Tensor) -> Tensor:
-                return t.unsqueeze(1).expand(t.size(0), repeat, *t.shape[1:]).reshape(
-                    t.size(0) * repeat, *t.shape[1:])
-            rows = d * repeat
-        elif index is not None:
-            def gather(t: Tensor) -> Tensor:
-                return t[index]
-            rows = index.numel()
-        else:
-            def gather(t: Tensor) -> Tensor:
-                return t
-            rows = d
-        if cond is not None and cond.size(0) != rows:
-            raise ValueError(f"cond has {cond.size(0)} rows for {rows} outputs")
-        adj_norm = _row_normalised(_add_self_loops(adj))
-        agg = torch.matmul(adj_norm, x)
-        adj_g, adj_norm_g, mask_g = gather(adj), gather(adj_norm), gather(mask)
-        s = self.gnn1_pool.tail(self._level1_first(self.gnn1_pool, x, agg, cond, gather),
-                                adj_norm_g, None)
-        h = self.gnn1_embed.tail(self._level1_first(self.gnn1_embed, x, agg, cond, gather),
-                                 adj_norm_g, None)
-        h, a, l1, e1 = _pool(h, adj_g, s, mask_g, return_losses)
-        # level 2: no self-loops, no mask
-        a_norm = _row_normalised(a)
-        agg = torch.matmul(a_norm, h)
-        s = self.gnn2_pool(h, a_norm, None, agg)
-        h = self.gnn2_embed(h, a_norm, None, agg)
-        h, a, l2, e2 = _pool(h, a, s, None, return_losses)
-        h = self.gnn3_embed(h, _row_normalised(a))
-        h = h.mean(dim=1)
-        out = self.lin2(F.relu(self.lin1(h)))
-        if return_losses:
-            return out, l1 + l2, e1 + e2
-        return out
+        h, a, l1, e1 = self.level1(x, adj, mask, cond, index, repeat, return_losses)
+        out, l2, e2 = self._upper(h, a, return_losses)
+        return (out, l1 + l2, e1 + e2) if return_losses else out
 
     def forward_reference(self, x: Tensor, adj: Tensor, mask: Tensor | None = None):
         """The literal PyG composition of §3.3: ``(value, link_loss, entropy_loss)``.

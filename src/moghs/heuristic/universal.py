@@ -14,7 +14,10 @@ designs, so ``loss(encodings, weights, targets, index=idx)`` (or
 ``repeat=r``) pads the D distinct designs once and evaluates the
 w-independent part of the first layer once per design (see
 ``GraphHeuristic.forward``); ``loss_grid`` builds the all-pairs form of §4.7
-directly.
+directly. Designs are padded in groups of similar size (``size_groups``), so
+that a pool batch of 2- to 31-link states does not run level 1 on 31 rows
+each: on one core that made a learning phase about 1.4 times faster
+(benchmarks/search_overhead.py ``--padding``).
 
 Threads: a learning step is compute-bound (about 5.4 GFLOP for 320 pairs of
 ~20 links). On a machine whose cores are shared with other busy processes,
@@ -34,7 +37,7 @@ from torch import Tensor, nn
 
 from moghs.grammar.types import Graph
 
-from .features import Encoding, FeatureEncoder, pad_batch
+from .features import Encoding, FeatureEncoder, pad_batch, size_groups
 from .network import GraphHeuristic
 
 DesignLike = Graph | Encoding
@@ -67,6 +70,48 @@ class _Heuristic(nn.Module):
         if dev.type != "cpu":
             x, adj, mask = x.to(dev), adj.to(dev), mask.to(dev)
         return x, adj, mask
+
+    def _values(self, encs: list[Encoding], cond: Tensor | None, index: Tensor | None,
+                repeat: int | None) -> Tensor:
+        """The network's rows (as ``GraphHeuristic.forward``) with designs of similar size
+        padded together (``size_groups``): level 1 runs per group, the rest once on all
+        rows in their order. The values are those of one padded batch up to float rounding
+        (the network is padding-invariant)."""
+        r = 1 if repeat is None else repeat
+        per_design = r if index is None else max(1, round(index.numel() / len(encs)))
+        groups = size_groups([e[0].shape[0] for e in encs], per_design)
+        if len(groups) <= 1:
+            x, adj, mask = self._padded(encs)
+            return self.net(x, adj, mask, cond=cond, index=index, repeat=repeat)
+        group_of = np.empty(len(encs), dtype=np.int64)
+        local = np.empty(len(encs), dtype=np.int64)
+        for g, members in enumerate(groups):
+            group_of[members] = g
+            local[members] = np.arange(len(members))
+        dev = self.device
+        hs, adjs, rows = [], [], []
+        for g, members in enumerate(groups):
+            x, adj, mask = self._padded([encs[i] for i in members])
+            if index is not None:
+                design = index.cpu().numpy()
+                sel = np.flatnonzero(group_of[design] == g)
+                if sel.size == 0:
+                    continue
+                where = torch.as_tensor(sel, device=dev)
+                h, a, _, _ = self.net.level1(
+                    x, adj, mask, None if cond is None else cond[where],
+                    index=torch.as_tensor(local[design[sel]], device=dev))
+            else:
+                sel = (members[:, None] * r + np.arange(r)).reshape(-1)
+                where = torch.as_tensor(sel, device=dev)
+                h, a, _, _ = self.net.level1(x, adj, mask, None if cond is None else cond[where],
+                                             repeat=repeat)
+            hs.append(h)
+            adjs.append(a)
+            rows.append(sel)
+        order = np.concatenate(rows)
+        back = torch.as_tensor(np.argsort(order, kind="stable"), device=dev)
+        return self.net.upper(torch.cat(hs)[back], torch.cat(adjs)[back])
 
     def num_parameters(self) -> int:
         return self.net.num_parameters()
@@ -118,8 +163,7 @@ class UniversalHeuristic(_Heuristic):
             rows = len(encs) * (1 if repeat is None else repeat)
         w = self._weights(weights, rows)
         if self.factored:
-            x, adj, mask = self._padded(encs)
-            return self.net(x, adj, mask, cond=w, index=index, repeat=repeat)
+            return self._values(encs, w, index, repeat)
         if index is not None:
             encs = [encs[i] for i in index.tolist()]
         elif repeat is not None:
@@ -178,10 +222,9 @@ class ScalarHeuristic(_Heuristic):
 
     def forward(self, designs: Sequence[DesignLike], index=None) -> Tensor:
         """Values ``[B, 1]`` (with autograd)."""
-        x, adj, mask = self._padded(designs)
         if index is not None:
             index = torch.as_tensor(index, dtype=torch.long, device=self.device)
-        return self.net(x, adj, mask, index=index)
+        return self._values(self.encodings(designs), None, index, None)
 
     @torch.no_grad()
     def predict(self, designs: Sequence[DesignLike]) -> np.ndarray:
