@@ -110,8 +110,9 @@ def main(argv=None) -> int:
     import torch
     med_design, med_learn = statistics.median(design), statistics.median(learn)
     from moghs.machine import describe as describe_machine
+    threads = algo.torch_threads if 0 < algo.torch_threads <= (os.cpu_count() or 1) else os.cpu_count()
     print(f"machine: {describe_machine()}, {platform.machine()}, torch {torch.__version__} "
-          f"({torch.get_num_threads()} threads), OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}")
+          f"({threads} threads), OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}")
     print(f"settings: MOGHS K={PAPER['num_samples']} depth={PAPER['depth']} "
           f"opt_iter={PAPER['opt_iter']} batch={PAPER['batch_size']} N_w={PAPER['num_weights']} "
           f"episodes={PAPER_EPISODES} (epsilon schedule), mock evaluator, seed {args.seed}")
@@ -145,6 +146,7 @@ def padding_comparison(algo, repeats: int) -> None:
     import numpy as np
 
     import moghs.heuristic.universal as universal
+    from moghs.search.algorithms.learning import torch_threads
     net, opt = algo.learner.net, algo.learner.opt
     weights, moments = copy.deepcopy(net.state_dict()), copy.deepcopy(opt.state_dict())
     batches = algo.learning_batches()
@@ -152,14 +154,15 @@ def padding_comparison(algo, repeats: int) -> None:
     ways = {"size groups": grouped, "one batch": lambda sizes, *a, **k: [np.arange(len(sizes))]}
     seconds = {name: [] for name in ways}
     try:
-        for _ in range(repeats):
-            for name, groups in ways.items():
-                universal.size_groups = groups
-                net.load_state_dict(weights)
-                opt.load_state_dict(moments)
-                start = time.perf_counter()
-                algo.train(batches)
-                seconds[name].append(time.perf_counter() - start)
+        with torch_threads(algo.torch_threads):  # the run's count, as its learning had
+            for _ in range(repeats):
+                for name, groups in ways.items():
+                    universal.size_groups = groups
+                    net.load_state_dict(weights)
+                    opt.load_state_dict(moments)
+                    start = time.perf_counter()
+                    algo.train(batches)
+                    seconds[name].append(time.perf_counter() - start)
     finally:
         universal.size_groups = grouped
         net.load_state_dict(weights)
