@@ -110,7 +110,9 @@ def main(argv=None) -> int:
     import torch
     med_design, med_learn = statistics.median(design), statistics.median(learn)
     from moghs.machine import describe as describe_machine
-    threads = algo.torch_threads if 0 < algo.torch_threads <= (os.cpu_count() or 1) else os.cpu_count()
+    from moghs.search.algorithms.learning import torch_threads
+    with torch_threads(algo.torch_threads):  # the count the run learnt with
+        threads = torch.get_num_threads()
     print(f"machine: {describe_machine()}, {platform.machine()}, torch {torch.__version__} "
           f"({threads} threads), OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}")
     print(f"settings: MOGHS K={PAPER['num_samples']} depth={PAPER['depth']} "

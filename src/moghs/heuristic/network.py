@@ -102,6 +102,13 @@ def _bias_vector(conv: DenseSAGEConv) -> Tensor:
     return b if b is not None else conv.lin_rel.weight.new_zeros(conv.lin_rel.weight.size(0))
 
 
+def _neighbour_mean(adj_norm: Tensor, t: Tensor) -> Tensor:
+    """``adj_norm [B, N, N]`` applied to ``t [B, N, ..., H]``: at level 1 the r weight copies
+    of a design share its adjacency, so their mean is one ``[N, N] @ [N, r·H]`` product per
+    design instead of r small ones."""
+    return torch.matmul(adj_norm, t.reshape(t.size(0), t.size(1), -1)).view(t.shape)
+
+
 def _sage(conv: DenseSAGEConv, x: Tensor, agg: Tensor, mask3: Tensor | None) -> Tensor:
     out = _two_linear(agg, x, conv.lin_rel.weight, conv.lin_root.weight, _bias(conv))
     if mask3 is not None:
@@ -184,9 +191,10 @@ class Block(nn.Module):
         return F.relu(self.lin(h)) if self.lin is not None else h
 
     def tail(self, x1: Tensor, adj_norm: Tensor, mask3: Tensor | None) -> Tensor:
-        """Layers 2, 3 and the head, given the first layer's activation x1."""
-        x2 = F.relu(_sage(self.conv2, x1, torch.matmul(adj_norm, x1), mask3))
-        x3 = F.relu(_sage(self.conv3, x2, torch.matmul(adj_norm, x2), mask3))
+        """Layers 2, 3 and the head, given the first layer's activation ``x1 [B, N, ..., H]``
+        (``[G, N, r, H]`` at level 1: see ``_neighbour_mean``)."""
+        x2 = F.relu(_sage(self.conv2, x1, _neighbour_mean(adj_norm, x1), mask3))
+        x3 = F.relu(_sage(self.conv3, x2, _neighbour_mean(adj_norm, x2), mask3))
         h = torch.cat([x1, x2, x3], dim=-1)
         return F.relu(self.lin(h)) if self.lin is not None else h
 
@@ -223,7 +231,8 @@ class GraphHeuristic(nn.Module):
         return sum(p.numel() for p in self.parameters())
 
     # -- level 1 ---------------------------------------------------------------
-    def _level1_first(self, block: Block, x: Tensor, agg: Tensor, cond: Tensor | None,
+    @staticmethod
+    def _level1_first(block: Block, x: Tensor, agg: Tensor, cond: Tensor | None,
                       rows: _Rows) -> Tensor:
         """First SAGE layer of a level-1 block, computed per design, then laid out per pair.
 
@@ -242,25 +251,6 @@ class GraphHeuristic(nn.Module):
             bias = F.linear(cond, w_rel[:, f:] + w_root[:, f:])  # [G·r, H]
             pre = pre + bias.view(pre.size(0), 1, rows.r, -1)
         return F.relu(pre)
-
-    @staticmethod
-    def _level1_tail(block: Block, x1: Tensor, adj_norm: Tensor) -> Tensor:
-        """Layers 2, 3 and the head of a level-1 block on ``x1 [G, N, r, H]``.
-
-        The r pairs of a group share its adjacency, so each neighbourhood mean
-        is one ``[N, N] @ [N, r·H]`` product per group instead of r small ones.
-        """
-        g, n, r, _ = x1.shape
-
-        def sage(conv: DenseSAGEConv, t: Tensor) -> Tensor:
-            agg = torch.matmul(adj_norm, t.reshape(g, n, -1)).view(g, n, r, t.size(-1))
-            return F.relu(_two_linear(agg, t, conv.lin_rel.weight, conv.lin_root.weight,
-                                      _bias(conv)))
-
-        x2 = sage(block.conv2, x1)
-        x3 = sage(block.conv3, x2)
-        h = torch.cat([x1, x2, x3], dim=-1)
-        return F.relu(block.lin(h)) if block.lin is not None else h
 
     def level1(self, x: Tensor, adj: Tensor, mask: Tensor | None = None,
                cond: Tensor | None = None, index: Tensor | None = None,
@@ -289,10 +279,10 @@ class GraphHeuristic(nn.Module):
         adj_norm = _row_normalised(_add_self_loops(adj))
         agg = torch.matmul(adj_norm, x)
         adj_g, adj_norm_g, mask_g = rows.per_group(adj), rows.per_group(adj_norm), rows.per_group(mask)
-        s = self._level1_tail(self.gnn1_pool, self._level1_first(self.gnn1_pool, x, agg, cond, rows),
-                              adj_norm_g)
-        h = self._level1_tail(self.gnn1_embed,
-                              self._level1_first(self.gnn1_embed, x, agg, cond, rows), adj_norm_g)
+        s = self.gnn1_pool.tail(self._level1_first(self.gnn1_pool, x, agg, cond, rows),
+                                adj_norm_g, None)
+        h = self.gnn1_embed.tail(self._level1_first(self.gnn1_embed, x, agg, cond, rows),
+                                 adj_norm_g, None)
         if return_losses:  # PyG's pooling, on the pairs laid out one after another
             g, r = h.size(0), rows.r
             def pairs(t: Tensor) -> Tensor:

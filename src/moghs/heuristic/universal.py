@@ -89,11 +89,11 @@ class _Heuristic(nn.Module):
             group_of[members] = g
             local[members] = np.arange(len(members))
         dev = self.device
+        design = None if index is None else index.cpu().numpy()
         hs, adjs, rows = [], [], []
         for g, members in enumerate(groups):
             x, adj, mask = self._padded([encs[i] for i in members])
-            if index is not None:
-                design = index.cpu().numpy()
+            if design is not None:
                 sel = np.flatnonzero(group_of[design] == g)
                 if sel.size == 0:
                     continue
