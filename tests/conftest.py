@@ -75,6 +75,46 @@ def stored_evaluations(run_dir) -> list[tuple]:
         conn.close()
 
 
+class WorkerKiller:
+    """SIGKILLs the first worker process that this test process starts inside the ``with``
+    (as the out-of-memory killer would), ``delay`` seconds after it appears, from a thread:
+    ``with WorkerKiller() as killer: ...``, then ``killer.killed`` is its pid, or None where
+    no worker appeared."""
+
+    def __init__(self, delay: float = 0.0, timeout: float = 120.0):
+        import threading
+        self.delay, self.timeout = delay, timeout
+        self.killed: int | None = None
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._watch, daemon=True)
+
+    def _watch(self):
+        import multiprocessing
+        import os
+        import signal
+        import time
+        deadline = time.monotonic() + self.timeout
+        while not self._done.is_set() and time.monotonic() < deadline:
+            workers = [w for w in multiprocessing.active_children() if w.pid not in self._before]
+            if workers:
+                time.sleep(self.delay)
+                os.kill(workers[0].pid, signal.SIGKILL)
+                self.killed = workers[0].pid
+                return
+            time.sleep(0.01)
+
+    def __enter__(self):
+        import multiprocessing
+        # not a process an earlier test left exiting: the first one started from here on
+        self._before = {w.pid for w in multiprocessing.active_children()}
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._done.set()
+        self._thread.join()
+
+
 def run_fresh(settings, recorder=None, stop_after=None, wrap=None):
     """``(algorithm, recorder)``: a search built from ``settings`` run into ``recorder`` (a
     new in-memory one by default), its evaluator closed whatever happens; ``wrap`` wraps the

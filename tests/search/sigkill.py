@@ -81,3 +81,30 @@ def straight_and_killed(search_args: list[str], tmp: Path, kill_points: list[int
     _, err = straight.communicate(timeout=timeout)
     assert straight.returncode == 0, err.decode()
     return evaluations(a), evaluations(b), kills
+
+
+def _tries(marker: str) -> int:
+    """One more try of a unit, counted in ``marker`` (a byte per try): how many so far."""
+    with open(marker, "ab") as f:
+        f.write(b"x")
+    return os.path.getsize(marker)
+
+
+def die_on_first_try(marker: str, value):
+    """A unit whose first try kills its own worker process (as the out-of-memory killer
+    would) and whose later tries return ``value``."""
+    if _tries(marker) == 1:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return value
+
+
+def die_always(marker: str):
+    """A unit that kills its worker process on every try."""
+    _tries(marker)
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def slow_value(seconds: float, value):
+    """A unit that is in flight for ``seconds`` when another kills the pool's worker."""
+    time.sleep(seconds)
+    return value

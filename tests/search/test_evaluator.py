@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from conftest import run_fresh
+from conftest import WorkerKiller, run_fresh
 from moghs.control.config import planner_preset
 from moghs.grammar import load_grammar
 from moghs.robot.links import build_normalized_robot
@@ -70,3 +70,20 @@ def test_a_batch_scored_together_scores_as_evaluate_does():
         again = evaluate_design(list(ev.rules), TASKS, grammar, seed=list(ev.seeds),
                                 planner=planner_preset("tiny"), threads=1)
         assert [r.reward for r in again] == ev.outcome.rewards
+
+
+def test_a_search_whose_worker_process_is_killed_mid_run_scores_as_one_left_alone():
+    """SIGKILL one of the search's worker processes while it plans: the pool is replaced,
+    the lost planner tasks run again, and the run records exactly the evaluations of a
+    run that nothing disturbed."""
+    settings = SearchSettings(algo="random", tasks=["design", "flat"], episodes=4, seed=2,
+                              preset="tiny", workers=1)
+    settings.validate()
+    _, calm = run_fresh(settings)
+    with WorkerKiller(delay=0.2) as killer:  # into its first planner task
+        _, disturbed = run_fresh(settings)
+    assert killer.killed, "no worker process was killed"
+    assert [(e.episode, e.slot, e.key, e.rules, e.seeds, e.outcome.rewards)
+            for e in disturbed.evaluations()] == \
+        [(e.episode, e.slot, e.key, e.rules, e.seeds, e.outcome.rewards)
+         for e in calm.evaluations()]

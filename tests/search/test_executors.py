@@ -201,3 +201,125 @@ def test_runs_that_share_a_driver_take_turns_and_keep_their_torch_state():
     assert got[1][0] == alone[1] and got[2][0] == alone[2]
     assert got[1][1] == [1, 1, 1]
     assert got[2][1] == [os.cpu_count() or 1] * 3
+
+
+# -- a worker process that dies -------------------------------------------------
+def test_a_unit_whose_worker_process_dies_runs_again_in_a_fresh_pool(tmp_path):
+    """The out-of-memory killer, or a `kill`, takes a worker: the pool is broken for good,
+    so the unit runs again in a fresh one and its future, the one the ledger holds, gives
+    the value; the tries are counted in a file the worker writes."""
+    from sigkill import die_on_first_try
+    marker = tmp_path / "tries"
+    ex = LocalExecutor(1)
+    try:
+        fut = ex.submit(unit_key("r", 0, 0, "flat"), die_on_first_try, str(marker), 42)
+        assert fut.result(timeout=120) == 42
+        assert marker.read_bytes() == b"xx"
+        assert ex.submit(unit_key("r", 0, 0, "flat"), die_on_first_try, str(marker), 42) is fut
+        # the fresh pool serves later units as well
+        assert ex.submit(unit_key("r", 0, 1, "flat"), pow, 2, 5).result(timeout=120) == 32
+    finally:
+        ex.close()
+
+
+def test_units_in_flight_when_a_worker_dies_run_again_and_give_their_values(tmp_path):
+    from sigkill import die_on_first_try, slow_value
+    ex = LocalExecutor(2)
+    try:
+        slow = [ex.submit(unit_key("r", 0, s, "flat"), slow_value, 1.0, s) for s in range(2)]
+        time.sleep(0.3)
+        dying = ex.submit(unit_key("r", 0, 2, "flat"), die_on_first_try, str(tmp_path / "t"), 7)
+        assert [f.result(timeout=120) for f in slow] == [0, 1]
+        assert dying.result(timeout=120) == 7
+    finally:
+        ex.close()
+
+
+def test_a_unit_that_kills_its_worker_every_time_fails_with_one_line_after_its_retries(
+        tmp_path):
+    from sigkill import die_always
+    marker = tmp_path / "tries"
+    ex = LocalExecutor(1, max_retries=2)
+    try:
+        fut = ex.submit(unit_key("runs/x", 3, 1, "flat"), die_always, str(marker))
+        with pytest.raises(ExecutorError) as err:
+            fut.result(timeout=180)
+        assert len(marker.read_bytes()) == 3  # the first try and two retries
+        message = str(err.value)
+        assert "died 3 times" in message and "episode 3, slot 1 (flat)" in message
+        assert "moghs resume runs/x" in message and "\n" not in message
+    finally:
+        ex.close()
+
+
+def test_a_unit_that_raises_is_not_run_again(tmp_path):
+    ex = LocalExecutor(1)
+    try:
+        fut = ex.submit(unit_key("r", 0, 0, "flat"), int, "not a number")
+        assert isinstance(fut.exception(timeout=120), ValueError)
+    finally:
+        ex.close()
+
+
+def test_an_interrupt_fails_a_unit_in_flight_at_once():
+    from sigkill import slow_value
+    ex = LocalExecutor(1)
+    try:
+        fut = ex.submit(unit_key("r", 0, 0, "flat"), slow_value, 3.0, 1)
+        time.sleep(0.5)
+        started = time.monotonic()
+        ex.interrupt()
+        with pytest.raises(KeyboardInterrupt):
+            fut.result(timeout=2)
+        assert time.monotonic() - started < 2
+    finally:
+        ex.close()
+
+
+def test_a_unit_whose_worker_dies_as_the_executor_closes_is_not_started_again(tmp_path):
+    """Ctrl-C reaches the workers too, and they die as the search closes: closing must not
+    start their units again in a fresh pool (and then wait for them)."""
+    from sigkill import die_always
+    marker = tmp_path / "tries"
+    ex = LocalExecutor(1)
+    fut = ex.submit(unit_key("r", 0, 0, "flat"), die_always, str(marker))
+    deadline = time.monotonic() + 120
+    while not marker.exists() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    ex.close()
+    assert isinstance(fut.exception(timeout=30), KeyboardInterrupt)
+    time.sleep(1.0)
+    assert marker.read_bytes() == b"x"
+
+
+def test_a_unit_that_a_breaking_pool_forgets_runs_again_with_the_ones_it_failed():
+    """Python's process pool can lose a unit submitted just as the pool breaks: it fails the
+    units it knows of, then forgets them all, and that unit's future never ends. Such a
+    unit must run again with the others, not leave the search waiting for ever."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    class Breaking:  # a process pool that breaks as the second unit arrives
+        def __init__(self):
+            self.futures = []
+
+        def submit(self, fn, *args):
+            self.futures.append(futures.Future())
+            return self.futures[-1]
+
+        def shutdown(self, wait=True, cancel_futures=False):
+            pass
+
+    ex = LocalExecutor(1)
+    breaking = Breaking()
+    fresh = ex._pool.executor
+    handed = [breaking, breaking]
+    ex._pool.executor = lambda: handed.pop(0) if handed else fresh()
+    try:
+        failed = ex.submit(unit_key("r", 0, 0, "flat"), pow, 2, 3)
+        forgotten = ex.submit(unit_key("r", 0, 1, "flat"), pow, 2, 4)
+        breaking.futures[0].set_exception(BrokenProcessPool("a worker died"))
+        assert failed.result(timeout=120) == 8
+        assert forgotten.result(timeout=120) == 16
+        assert not breaking.futures[1].done()  # the pool never ended it
+    finally:
+        ex.close()

@@ -457,3 +457,18 @@ def test_horizon_scale_plans_with_a_fraction_of_each_tasks_horizon(task, own):
                                    "horizon_scale": 0.5})
     res = get_task(task).evaluate(robot, presimulate(robot), 0, cfg, threads=1)
     assert res.physics_steps == physics_steps_per_evaluation(cfg, own // 2)
+
+
+def test_a_worker_process_killed_while_planning_is_one_line_naming_the_task():
+    """``moghs evaluate`` plans two tasks in worker processes of its own; one killed (the
+    out-of-memory killer, a ``kill``) is a one-line error, not a broken pool's traceback."""
+    from conftest import WorkerKiller
+    from moghs.errors import MoghsError
+
+    with WorkerKiller() as killer:
+        with pytest.raises(MoghsError, match=r"^the worker process that planned task "
+                                             r"'(flat|frozen)' died \(killed, or out of "
+                                             r"memory\?\)$"):
+            evaluate_design(README_DESIGNS["Flat"], ["flat", "frozen"],
+                            planner=planner_preset("fast"), threads=2)
+    assert killer.killed

@@ -22,7 +22,8 @@ the episode and the design's slot in that episode's batch, and the task's name
 returns the future it already has, so a unit is never started twice by this
 driver and its result is handed on once; whatever the cluster does underneath
 (Ray re-runs a unit whose worker process or node died, up to ``max_retries``
-times) ends in that one future. The run loop then commits each design's
+times; this machine's executor re-runs one whose worker process died, in a fresh
+process pool) ends in that one future. The run loop then commits each design's
 outcome once, under (episode, slot), and a resumed run reuses what is committed
 (moghs.search.run). Planning is deterministic on one kind of CPU, so a re-run
 unit gives what the first run of it would have given; on a cluster of mixed CPU
@@ -38,12 +39,14 @@ with it, and fails with one line saying how to start one.
 from __future__ import annotations
 
 import concurrent.futures as futures
+from concurrent.futures.process import BrokenProcessPool
 import contextlib
 import dataclasses
 import logging
 import os
 import socket
 import threading
+import time
 from typing import Any, Callable, Iterator
 
 from moghs.errors import MoghsError
@@ -56,6 +59,7 @@ START_HINT = ("start one with `ray start --head` (and `ray start --address HEAD_
               "the cluster)")
 
 Key = tuple[str, int, int, str]  # (run, episode, slot, unit)
+RETRY_PAUSE = 0.5  # seconds before a unit whose worker process died runs again here
 
 
 class ExecutorError(MoghsError, RuntimeError):
@@ -68,9 +72,9 @@ class ExecutorConfig:
     """How a search runs its evaluations (``--executor``, ``--ray-address``). Not part of a
     run's identity: a run started on a cluster can be continued on this machine, and back.
 
-    ``max_retries``: how many times Ray runs a unit again when its worker process or its
-    node dies (Ray's own default is 3); past that the search stops with one line and
-    stays resumable.
+    ``max_retries``: how many times a unit runs again when its worker process dies (on
+    this machine, in a fresh process pool) or its node does (on Ray; Ray's own default is
+    3); past that the search stops with one line and stays resumable.
     """
     kind: str = "local"
     ray_address: str = "auto"
@@ -95,7 +99,7 @@ def make_executor(config: ExecutorConfig | None = None, workers: int = 0) -> "Ex
     config = config or ExecutorConfig()
     if config.kind == "ray":
         return RayExecutor(config.ray_address, config.max_retries)
-    return LocalExecutor(workers)
+    return LocalExecutor(workers, config.max_retries)
 
 
 class Executor:
@@ -166,8 +170,9 @@ class Executor:
         self._stop(pending)
 
     def _stop(self, pending: list[futures.Future]) -> None:
-        for fut in pending:  # a process pool's future: cancelled if it has not started
-            fut.cancel()
+        for fut in pending:  # this executor's own futures: failed at once
+            with contextlib.suppress(futures.InvalidStateError):
+                fut.set_exception(KeyboardInterrupt())
 
     def clear_interrupt(self) -> None:
         """Take submissions again after :meth:`interrupt` (once the runs it stopped are)."""
@@ -207,33 +212,139 @@ def _failed(exc: BaseException) -> futures.Future:
 
 
 # -- this machine -------------------------------------------------------------
+@dataclasses.dataclass(eq=False)
+class _Try:
+    """One try of a unit in one process pool (:class:`LocalExecutor`)."""
+    out: futures.Future  # the unit's future, the one the ledger holds
+    key: Key
+    fn: Callable
+    args: tuple
+    died: int  # how many earlier tries lost their worker process
+    pool: Any = None
+    over: bool = False  # settled, or handed on to the next try
+
+
 class LocalExecutor(Executor):
     """Worker processes on this machine (a :class:`moghs.tasks.evaluate.TaskPool`, started at
     the first unit and kept for the run), as searches always ran. A whole evaluation (the
-    mock's) runs in the calling thread: it takes microseconds, less than a process hop."""
+    mock's) runs in the calling thread: it takes microseconds, less than a process hop.
+
+    A worker process that dies (killed, or by the system when memory runs out) breaks the
+    process pool and fails every unit in it, as a node lost from a cluster would. As Ray
+    does there, each of those units runs again, in a fresh pool, up to ``max_retries``
+    times; planning is deterministic, so a unit run again gives what it would have given,
+    and the run goes on as if nothing happened. Past its retries a unit fails the search
+    with one line, and the run stays resumable. A unit that raises is a bug or a bad input
+    and is not run again."""
 
     kind = "local"
 
-    def __init__(self, workers: int = 0):
+    def __init__(self, workers: int = 0, max_retries: int = 3):
         super().__init__()
         from moghs.tasks.evaluate import TaskPool
         self.workers = workers if workers > 0 else (os.cpu_count() or 1)
+        self.max_retries = max_retries
         self._pool = TaskPool(self.workers)
+        self._closed = False
+        self._open: set[_Try] = set()  # tries sent to a pool and not yet over
+        self._tries = threading.Lock()  # not _guard, which submit holds as it starts a unit
 
     def _start(self, key, fn, args, num_cpus):
+        out: futures.Future = futures.Future()
         if key[3] == WHOLE:
-            fut: futures.Future = futures.Future()
             try:
-                fut.set_result(fn(*args))
+                out.set_result(fn(*args))
             except Exception as exc:  # noqa: BLE001 - handed to whoever waits, as a pool does
-                fut.set_exception(exc)
-            return fut
-        return self._pool.executor().submit(fn, *args)
+                out.set_exception(exc)
+            return out
+        self._attempt(_Try(out, key, fn, args, 0))
+        return out
+
+    def _attempt(self, t: _Try) -> None:
+        """Send a try to the current pool."""
+        try:
+            t.pool = self._pool.executor()
+            with self._tries:
+                self._open.add(t)
+            inner = t.pool.submit(t.fn, *t.args)
+        except BrokenProcessPool:  # a worker died while none of ours ran
+            if self._claim(t):
+                self._again(t)
+            return
+        except RuntimeError:  # closed meanwhile
+            if self._claim(t):
+                t.out.cancel()
+            return
+        inner.add_done_callback(lambda done: self._settle(t, done))
+
+    def _claim(self, t: _Try) -> bool:
+        """True for the one caller that may end ``t`` (its pool's callback, or the sweep of
+        :meth:`_later`)."""
+        with self._tries:
+            if t.over:
+                return False
+            t.over = True
+            self._open.discard(t)
+            return True
+
+    def _settle(self, t: _Try, done: futures.Future) -> None:
+        if not self._claim(t) or t.out.done():  # swept, or interrupted meanwhile
+            return
+        if done.cancelled():  # the pool was shut down before the unit started
+            t.out.cancel()
+            return
+        exc = done.exception()
+        if isinstance(exc, BrokenProcessPool):
+            self._again(t)
+            return
+        with contextlib.suppress(futures.InvalidStateError):
+            if exc is not None:
+                t.out.set_exception(exc)
+            else:
+                t.out.set_result(done.result())
+
+    def _again(self, t: _Try) -> None:
+        """After a lost worker: the unit once more, in a fresh pool, unless it is out of
+        retries or the executor is stopping."""
+        self._pool.replace(t.pool)
+        died = t.died + 1
+        if died > self.max_retries:
+            run, episode, slot, unit = t.key
+            with contextlib.suppress(futures.InvalidStateError):
+                t.out.set_exception(ExecutorError(
+                    f"a worker process died {died} times running the evaluation of episode "
+                    f"{episode}, slot {slot} ({unit}): killed, or out of memory? What was "
+                    f"committed is intact: continue with `moghs resume {run}`"))
+            return
+        # from a thread of its own: this may be the dying pool's own thread, which must not
+        # wait for a new pool's processes to start
+        threading.Thread(target=self._later, args=(t, _Try(t.out, t.key, t.fn, t.args, died)),
+                         daemon=True, name=f"moghs-retry-e{t.key[1]}s{t.key[2]}").start()
+
+    def _later(self, lost: _Try, t: _Try) -> None:
+        # Ctrl-C reaches every process of the terminal's group: the workers die of it as the
+        # search begins to close. A moment's wait lets the close come first, so that closing
+        # does not wait for a unit started again in a fresh pool.
+        time.sleep(RETRY_PAUSE)
+        # A unit submitted while the pool broke can be lost by the pool without ever
+        # failing (Python's pool fails the units it knows of, then forgets them all): by now
+        # every unit of that pool has failed or is such a one, which runs again too.
+        with self._tries:
+            orphans = [o for o in self._open if o.pool is lost.pool and not o.over]
+        for o in orphans:
+            if self._claim(o):
+                self._again(o)
+        if self._interrupted or self._closed:
+            with contextlib.suppress(futures.InvalidStateError):
+                t.out.set_exception(KeyboardInterrupt())
+            return
+        self._attempt(t)
 
     def cpus(self) -> int:
         return self.workers
 
     def close(self) -> None:
+        self._closed = True
         self._pool.close()
 
 
@@ -372,9 +483,7 @@ class RayExecutor(Executor):
         return max(1, min(share, self.largest_node() or 1))
 
     def _stop(self, pending: list[futures.Future]) -> None:
-        for fut in pending:  # this executor's own futures (see _settle): failed at once
-            with contextlib.suppress(futures.InvalidStateError):
-                fut.set_exception(KeyboardInterrupt())
+        super()._stop(pending)  # this executor's own futures (see _settle)
         for ref in list(self._refs.values()):
             with contextlib.suppress(Exception):
                 self.ray.cancel(ref, force=True)

@@ -8,9 +8,11 @@ design-only tasks are computed in-process.
 from __future__ import annotations
 
 import concurrent.futures as futures
+from concurrent.futures.process import BrokenProcessPool
 import contextlib
 import multiprocessing
 import os
+import threading
 import time
 from typing import Any, Mapping, NamedTuple, Sequence, Union
 
@@ -33,6 +35,10 @@ Inputs = Union[np.ndarray, str, os.PathLike]  # an array, or the path of a .npy 
 
 class InputsError(MoghsError, ValueError):
     """Saved planner inputs that cannot be replayed: the file, or its shape for this design."""
+
+
+class WorkerDied(MoghsError, RuntimeError):
+    """A planner task's worker process was killed before it finished."""
 
 
 def open_inputs(path: str | os.PathLike) -> np.ndarray:
@@ -193,7 +199,8 @@ def evaluate_robot(robot, pre, task_names, seed: int | Sequence[int] = 0, planne
     results: dict[str, TaskResult] = {}
     if planned and (pool is not None or (parallel and len(planned) > 1)):
         with contextlib.ExitStack() as stack:
-            if pool is None:
+            own = pool is None
+            if own:
                 pool = stack.enter_context(futures.ProcessPoolExecutor(
                     max_workers=len(planned), mp_context=multiprocessing.get_context("spawn")))
             running = {n: pool.submit(run_planner_job, jobs[n]) for n in planned}
@@ -201,31 +208,73 @@ def evaluate_robot(robot, pre, task_names, seed: int | Sequence[int] = 0, planne
                 if n not in running:
                     results[n] = run_planner_job(jobs[n])
             for n, fut in running.items():
-                results[n] = fut.result()
+                try:
+                    results[n] = fut.result()
+                except BrokenProcessPool:
+                    if not own:  # the caller's pool: the caller decides (a search retries)
+                        raise
+                    discard_pool(pool)  # before the `with` joins it
+                    raise WorkerDied(f"the worker process that planned task '{n}' died "
+                                     f"(killed, or out of memory?)") from None
     else:
         for n in task_names:
             results[n] = run_planner_job(jobs[n])
     return [results[n] for n in task_names]
 
 
+def discard_pool(broken: futures.ProcessPoolExecutor) -> None:
+    """Shut down a process pool that lost a worker, without waiting, and end the workers it
+    has left. Python ends them itself as the pool breaks, but not one that the pool was
+    starting at that moment (a unit submitted meanwhile): that one would wait for work for
+    ever, and so would whoever joins the pool, Python's exit included."""
+    # The pool's own table of workers (there is no public one before Python 3.14): a
+    # submission that is starting a worker holds the lock that shutdown takes, so once
+    # shutdown returns, that worker is in the table too.
+    workers = getattr(broken, "_processes", None)
+    broken.shutdown(wait=False, cancel_futures=True)
+    for worker in list((workers or {}).values()):
+        with contextlib.suppress(Exception):  # already ended
+            worker.terminate()
+
+
 class TaskPool:
     """Worker processes for the planner tasks of many designs, started once (``spawn``:
-    MuJoCo and torch do not survive a fork) and shut down by :meth:`close`."""
+    MuJoCo and torch do not survive a fork) and shut down by :meth:`close`.
+
+    A process pool that loses a worker process (the system's out-of-memory killer, a
+    ``kill``) is broken for good: every unit in it fails and it takes no more work. So
+    :meth:`replace` drops a broken pool, and the next :meth:`executor` starts a fresh one;
+    whoever ran units in the broken one decides whether to run them again
+    (:class:`moghs.search.executors.LocalExecutor` does)."""
 
     def __init__(self, workers: int):
         self.workers = max(1, workers)
         self._pool: futures.ProcessPoolExecutor | None = None
+        self._lock = threading.Lock()  # units are submitted, and pools replaced, from threads
+        self._closed = False
 
     def executor(self) -> futures.ProcessPoolExecutor:
-        if self._pool is None:
-            self._pool = futures.ProcessPoolExecutor(
-                max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
-        return self._pool
+        with self._lock:
+            if self._closed:  # a unit run again as the search closes: no new processes
+                raise RuntimeError("the task pool is closed")
+            if self._pool is None:
+                self._pool = futures.ProcessPoolExecutor(
+                    max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
+            return self._pool
+
+    def replace(self, broken: futures.ProcessPoolExecutor) -> None:
+        """Drop ``broken`` if it is still the current pool (several of its units fail at
+        once, and only the first replaces it), so that the next unit starts a fresh one."""
+        with self._lock:
+            if self._pool is broken:
+                self._pool = None
+        discard_pool(broken)
 
     def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(cancel_futures=True)
-            self._pool = None
+        with self._lock:
+            pool, self._pool, self._closed = self._pool, None, True
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
 
 
 class _MappedInputs:
