@@ -171,8 +171,7 @@ class Executor:
 
     def _stop(self, pending: list[futures.Future]) -> None:
         for fut in pending:  # this executor's own futures: failed at once
-            with contextlib.suppress(futures.InvalidStateError):
-                fut.set_exception(KeyboardInterrupt())
+            _end(fut, exc=KeyboardInterrupt())
 
     def clear_interrupt(self) -> None:
         """Take submissions again after :meth:`interrupt` (once the runs it stopped are)."""
@@ -211,6 +210,16 @@ def _failed(exc: BaseException) -> futures.Future:
     return fut
 
 
+def _end(fut: futures.Future, value: Any = None, exc: BaseException | None = None) -> None:
+    """End a unit's future with ``exc``, or else ``value``, unless it has ended already: an
+    interrupt fails the units in flight at once, before their pool or cluster answers."""
+    with contextlib.suppress(futures.InvalidStateError):
+        if exc is not None:
+            fut.set_exception(exc)
+        else:
+            fut.set_result(value)
+
+
 # -- this machine -------------------------------------------------------------
 @dataclasses.dataclass(eq=False)
 class _Try:
@@ -221,7 +230,6 @@ class _Try:
     args: tuple
     died: int  # how many earlier tries lost their worker process
     pool: Any = None
-    over: bool = False  # settled, or handed on to the next try
 
 
 class LocalExecutor(Executor):
@@ -264,8 +272,12 @@ class LocalExecutor(Executor):
         """Send a try to the current pool."""
         try:
             t.pool = self._pool.executor()
-            with self._tries:
-                self._open.add(t)
+        except RuntimeError:  # closed meanwhile; no one else knows of this try yet
+            t.out.cancel()
+            return
+        with self._tries:
+            self._open.add(t)
+        try:
             inner = t.pool.submit(t.fn, *t.args)
         except BrokenProcessPool:  # a worker died while none of ours ran
             if self._claim(t):
@@ -278,13 +290,12 @@ class LocalExecutor(Executor):
         inner.add_done_callback(lambda done: self._settle(t, done))
 
     def _claim(self, t: _Try) -> bool:
-        """True for the one caller that may end ``t`` (its pool's callback, or the sweep of
-        :meth:`_later`)."""
+        """True for the one caller that may end an open try (its pool's callback, or the
+        sweep of :meth:`_later`), which is then no longer open."""
         with self._tries:
-            if t.over:
+            if t not in self._open:
                 return False
-            t.over = True
-            self._open.discard(t)
+            self._open.remove(t)
             return True
 
     def _settle(self, t: _Try, done: futures.Future) -> None:
@@ -297,11 +308,10 @@ class LocalExecutor(Executor):
         if isinstance(exc, BrokenProcessPool):
             self._again(t)
             return
-        with contextlib.suppress(futures.InvalidStateError):
-            if exc is not None:
-                t.out.set_exception(exc)
-            else:
-                t.out.set_result(done.result())
+        if exc is not None:
+            _end(t.out, exc=exc)
+        else:
+            _end(t.out, done.result())
 
     def _again(self, t: _Try) -> None:
         """After a lost worker: the unit once more, in a fresh pool, unless it is out of
@@ -310,18 +320,18 @@ class LocalExecutor(Executor):
         died = t.died + 1
         if died > self.max_retries:
             run, episode, slot, unit = t.key
-            with contextlib.suppress(futures.InvalidStateError):
-                t.out.set_exception(ExecutorError(
-                    f"a worker process died {died} times running the evaluation of episode "
-                    f"{episode}, slot {slot} ({unit}): killed, or out of memory? What was "
-                    f"committed is intact: continue with `moghs resume {run}`"))
+            _end(t.out, exc=ExecutorError(
+                f"a worker process died {died} times running the evaluation of episode "
+                f"{episode}, slot {slot} ({unit}): killed, or out of memory? What was "
+                f"committed is intact: continue with `moghs resume {run}`"))
             return
         # from a thread of its own: this may be the dying pool's own thread, which must not
         # wait for a new pool's processes to start
-        threading.Thread(target=self._later, args=(t, _Try(t.out, t.key, t.fn, t.args, died)),
+        threading.Thread(target=self._later,
+                         args=(t.pool, _Try(t.out, t.key, t.fn, t.args, died)),
                          daemon=True, name=f"moghs-retry-e{t.key[1]}s{t.key[2]}").start()
 
-    def _later(self, lost: _Try, t: _Try) -> None:
+    def _later(self, lost: Any, t: _Try) -> None:
         # Ctrl-C reaches every process of the terminal's group: the workers die of it as the
         # search begins to close. A moment's wait lets the close come first, so that closing
         # does not wait for a unit started again in a fresh pool.
@@ -330,13 +340,12 @@ class LocalExecutor(Executor):
         # failing (Python's pool fails the units it knows of, then forgets them all): by now
         # every unit of that pool has failed or is such a one, which runs again too.
         with self._tries:
-            orphans = [o for o in self._open if o.pool is lost.pool and not o.over]
+            orphans = [o for o in self._open if o.pool is lost]
         for o in orphans:
             if self._claim(o):
                 self._again(o)
         if self._interrupted or self._closed:
-            with contextlib.suppress(futures.InvalidStateError):
-                t.out.set_exception(KeyboardInterrupt())
+            _end(t.out, exc=KeyboardInterrupt())
             return
         self._attempt(t)
 
@@ -520,11 +529,9 @@ def _settle(out: futures.Future, done: futures.Future, key: Key, retries: int) -
                 f"is intact: continue with `moghs resume {run}`")
         else:
             err = exc
-        with contextlib.suppress(futures.InvalidStateError):
-            out.set_exception(err)
+        _end(out, exc=err)
         return
-    with contextlib.suppress(futures.InvalidStateError):
-        out.set_result(value)
+    _end(out, value)
 
 
 # -- several runs from one process ---------------------------------------------
